@@ -133,12 +133,11 @@ class DQNTrainer:
         self.replay = ReplayBuffer(self.config.buffer_size, self.obs_dim, seed=seed + 1)
         self.rng = np.random.default_rng(seed)
         self._has_modes = any(isinstance(m, (nn.BatchNorm1d, nn.Dropout)) for m in model.modules())
+        from navhd.learn.navhd_fast import FastNavHDUpdate
         from navhd.models.navhd import NavHD
 
         self._fast = None
-        if self.config.fast_navhd and type(model) is NavHD:
-            from navhd.learn.navhd_fast import FastNavHDUpdate
-
+        if self.config.fast_navhd and type(model) is NavHD and FastNavHDUpdate.available():
             self._fast = FastNavHDUpdate(model, self.target, self.optimizer)
         self.episodes = 0
         self.env_steps = 0

@@ -1,16 +1,32 @@
 """The NavHD Double DQN update in closed form, in numpy, on the parameters' own memory.
 
-At batch 64 and n = 256 the arithmetic of one update is a few microseconds; what costs is the
+At batch 64 and n = 256 the arithmetic of one update is tens of microseconds; what costs is the
 per-operator overhead of autograd and torch.optim (tens of operators, each several
 microseconds). NavHD's gradient has a short closed form, so this module computes it and the
 Adam step with numpy on views of the torch tensors (`Tensor.numpy()` shares memory): the model,
 its target and the optimizer's state stay ordinary torch objects, so checkpoints, `Policy` and
 the autograd path see the very same numbers. `test_dqn.py` checks it against autograd.
 
-With x2 = 2 B s + b, h = (sin(x2) - sin(b)) / 2 (equation (1)) and q = C h:
-    dL/dC = g^T h,   dL/dh = g C,   dL/dx2 = dL/dh * cos(x2) / 2,
-    dL/dB = 2 (dL/dx2)^T s,   dL/db = sum(dL/dx2) - cos(b) / 2 * sum(dL/dh),
-where g [B, k] holds the Huber derivative clamp(q - y, -delta, delta) / B at the taken actions.
+With x2 = 2 B s + b, S = sin(x2), h = (S - sin(b)) / 2 (equation (1)) and q = C h:
+    q = (S C^T - C sin(b)) / 2,
+and with g [B, k] the Huber derivative clamp(q - y, -delta, delta) / B at the taken actions and
+G = g / 2:
+    dL/dC = G^T S - (sum G) sin(b)^T,   D = G C,   X = D * cos(x2),
+    dL/dB = X^T (2 s),   dL/db = sum(X) - cos(b) * sum(D).
+
+What makes it fast, beyond the closed form:
+- B, b and C (and Adam's two moment tensors) are re-pointed, once, at slices of one flat buffer
+  each, so the gradient is written straight into one flat array and Adam is one call of torch's
+  fused CPU kernel (`torch._fused_adam_`, what `Adam(fused=True)` runs) over 3,328 numbers.
+  The torch Parameters stay the same objects (only their `.data` moves), so the optimizer,
+  `state_dict()` and `Policy` are unaware.
+  Anything that replaces those tensors (`optimizer.load_state_dict` on resume) is noticed by
+  identity / data-pointer checks and the buffers are rebuilt from the new values.
+- Work arrays are preallocated per batch size: a [2B, n] float32 temporary is 128 KiB, which
+  glibc serves with mmap, so allocating it per operation costs a page-fault storm each time.
+- x2 = 2 B s + b is one product [2 s, 1] [B^T; b], and its gradient one product the other way.
+- The target model's derived arrays ([B^T; b], C sin(b)) are cached and rebuilt when its tensors'
+  version counters move (the target sync is an in-place copy_, which bumps them).
 """
 from __future__ import annotations
 
@@ -19,14 +35,38 @@ import torch
 from torch import nn
 
 
-def navhd_q_numpy(B: np.ndarray, b: np.ndarray, C: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Q-values [N, k] of observations s [N, d] (equations (1), (2), (4))."""
-    x2 = s @ (2.0 * B.T)
-    x2 += b
-    h = np.sin(x2)
-    h -= np.sin(b)
-    h *= 0.5
-    return h @ C.T
+class _TargetCache:
+    """[B^T; b] and C sin(b) of the target model, rebuilt when its tensors change."""
+
+    def __init__(self, target: nn.Module) -> None:
+        self.tensors = (target.B, target.b, target.C)
+        self.key: tuple[int, ...] | None = None
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        key = tuple(v for t in self.tensors for v in (t._version, t.data_ptr()))
+        if key != self.key:
+            B, b, C = (t.detach().numpy() for t in self.tensors)
+            self.W = np.ascontiguousarray(np.vstack([B.T, b]))
+            self.CT = np.ascontiguousarray(C.T)
+            self.offset = C @ np.sin(b)
+            self.key = key
+        return self.W, self.CT, self.offset
+
+
+class _Work:
+    """Preallocated work arrays for one batch size."""
+
+    def __init__(self, batch: int, n: int, d: int, k: int) -> None:
+        f32 = np.float32
+        self.s = np.ones((2 * batch, d + 1), f32)  # [2 obs, 1; 2 next_obs, 1]
+        self.W = np.empty((d + 1, n), f32)  # [B^T; b]
+        self.S = np.empty((2 * batch, n), f32)  # phases x2, then their sines
+        self.xt = np.empty((batch, n), f32)  # target net's phases, then its sines
+        self.D = np.empty((batch, n), f32)
+        self.X = np.empty((batch, n), f32)
+        self.G = np.zeros((batch, k), f32)
+        self.dW = np.empty((d + 1, n), f32)  # [dL/dB^T; sum(X)]
+        self.rows = np.arange(batch)
 
 
 class FastNavHDUpdate:
@@ -37,85 +77,148 @@ class FastNavHDUpdate:
         optimizer: the model's `torch.optim.Adam` (its state tensors are updated in place).
     """
 
+    @staticmethod
+    def available() -> bool:
+        """Whether this torch has the one-call Adam kernel used here (torch >= 2.4 on CPU)."""
+        return hasattr(torch, "_fused_adam_")
+
     def __init__(self, model: nn.Module, target: nn.Module, optimizer: torch.optim.Adam) -> None:
+        if not self.available():
+            raise RuntimeError("this torch has no torch._fused_adam_; use the autograd update")
         self.model, self.target, self.optimizer = model, target, optimizer
         self.params = [model.B, model.b, model.C]
+        self.n, self.d = model.B.shape
+        self.k = model.C.shape[0]
+        self._target = _TargetCache(target)
+        self._work: dict[int, _Work] = {}
+        self._bound: tuple | None = None
+
+    # ------------------------------------------------------------------ flat buffers
+    def _binding_key(self) -> tuple:
+        # optimizer.load_state_dict replaces the whole state dict; holding it keeps its id unique
+        return (self.optimizer.state, *(p.data_ptr() for p in self.params))
+
+    def _is_bound(self) -> bool:
+        key = self._bound
+        return (key is not None and self.optimizer.state is key[0]
+                and all(p.data_ptr() == ptr for p, ptr in zip(self.params, key[1:], strict=True)))
+
+    def _bind(self) -> None:
+        """Point B, b, C and their Adam moments at one flat buffer each (values kept)."""
+        sizes = [p.numel() for p in self.params]
+        ends = np.cumsum(sizes).tolist()
+        starts = [0, *ends[:-1]]
+        flat = {name: torch.zeros(ends[-1]) for name in ("param", "exp_avg", "exp_avg_sq", "grad")}
+        steps = []
+        for p, lo, hi in zip(self.params, starts, ends, strict=True):
+            state = self.optimizer.state[p]  # empty before the first step, as in torch's Adam
+            for key in ("exp_avg", "exp_avg_sq"):
+                view = flat[key][lo:hi].view_as(p)
+                if key in state:
+                    view.copy_(state[key])
+                state[key] = view
+            view = flat["param"][lo:hi].view_as(p)
+            view.copy_(p.detach())
+            p.data = view
+            steps.append(float(state.get("step", 0.0)))
+            state["step"] = torch.tensor(steps[-1])  # each its own scalar, as torch keeps them
+        if len(set(steps)) != 1:
+            raise ValueError("the fast NavHD update needs one Adam step count for B, b and C")
+        self._flat = flat
+        self._t = int(steps[0])
+        self._step = torch.tensor(steps[0])  # the fused kernel's step count (it reads, not adds)
+        self._steps = [self._step.numpy(), *(self.optimizer.state[p]["step"].numpy()
+                                             for p in self.params)]
+        self._grad = flat["grad"].numpy()
+        self._gB, self._gb, self._gC = (self._grad[lo:hi].reshape(p.shape) for p, lo, hi
+                                        in zip(self.params, starts, ends, strict=True))
+        self._views = tuple(p.detach().numpy() for p in self.params)
+        self._bound = self._binding_key()
+
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if not self._is_bound():
+            self._bind()
+        return self._views
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """The online model's Q-values [N, k] for acting, without torch's per-call overhead."""
-        B, b, C = (self._view(p) for p in self.params)
-        return navhd_q_numpy(B, b, C, obs)
+        B, b, C = self._arrays()
+        x2 = (obs * 2.0) @ B.T  # scaling [N, d] is cheaper than scaling B
+        x2 += b
+        np.sin(x2, out=x2)
+        q = x2 @ C.T
+        q -= C @ np.sin(b)
+        q *= 0.5
+        return q
 
-    def _adam_state(self) -> list[dict]:
-        states = []
-        for p in self.params:
-            state = self.optimizer.state[p]
-            if not state:  # what torch's Adam would create on its first step
-                state["step"] = torch.tensor(0.0)
-                state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-            states.append(state)
-        return states
-
-    @staticmethod
-    def _view(t: torch.Tensor) -> np.ndarray:
-        return t.detach().numpy()
-
+    # ------------------------------------------------------------------ the update
     def __call__(
         self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
         dones: np.ndarray, gamma: float, delta: float, max_grad_norm: float,
     ) -> tuple[float, float]:
         """Update the model in place; returns (Huber loss, mean Q of the taken actions)."""
-        B, b, C = (self._view(p) for p in self.params)
-        Bt, bt, Ct = (self._view(p) for p in (self.target.B, self.target.b, self.target.C))
-        n_batch = len(actions)
-        rows = np.arange(n_batch)
+        B, b, C = self._arrays()
+        n_batch, d = len(actions), self.d
+        w = self._work.get(n_batch)
+        if w is None:
+            w = self._work[n_batch] = _Work(n_batch, self.n, d, self.k)
+        rows = w.rows
+        now = slice(0, n_batch)
 
-        s = np.concatenate([obs, next_obs])
-        x2 = s @ (2.0 * B.T)
-        x2 += b
+        # Online net on [obs; next_obs] in one product: x2 = [2 s, 1] [B^T; b].
+        np.multiply(obs, 2.0, out=w.s[now, :d])
+        np.multiply(next_obs, 2.0, out=w.s[n_batch:, :d])
+        w.W[:d] = B.T
+        w.W[d] = b
+        np.matmul(w.s, w.W, out=w.S)
+        np.cos(w.S[now], out=w.X)  # for the gradient, before the sines overwrite the phases
+        np.sin(w.S, out=w.S)
         sin_b = np.sin(b)
-        h = np.sin(x2)
-        h -= sin_b
-        h *= 0.5
-        q_all = h @ C.T
+        q_all = w.S @ C.T
+        q_all -= C @ sin_b
+        q_all *= 0.5
         next_actions = q_all[n_batch:].argmax(axis=1)  # Double DQN: online net chooses ...
-        next_q = navhd_q_numpy(Bt, bt, Ct, next_obs)[rows, next_actions]  # ... target values
+        tW, tCT, t_offset = self._target.arrays()
+        np.matmul(w.s[n_batch:], tW, out=w.xt)
+        np.sin(w.xt, out=w.xt)
+        q_next = w.xt @ tCT
+        q_next -= t_offset
+        next_q = 0.5 * q_next[rows, next_actions]  # ... the target net values it
         y = rewards + gamma * (1.0 - dones) * next_q  # equation (5)
         q = q_all[rows, actions]
         diff = q - y
-        abs_diff = np.abs(diff)
-        loss = np.where(abs_diff < delta, 0.5 * diff * diff, delta * (abs_diff - 0.5 * delta))
+        clipped = np.minimum(np.maximum(diff, -delta), delta)
+        loss = clipped * (diff - 0.5 * clipped)  # Huber: 0.5 d^2 inside delta, linear outside
 
-        g = np.zeros((n_batch, C.shape[0]), dtype=np.float32)
-        g[rows, actions] = np.clip(diff, -delta, delta) / n_batch
-        h_now = h[:n_batch]
-        d_h = g @ C
-        d_x2 = d_h * np.cos(x2[:n_batch])
-        d_x2 *= 0.5
-        grads = [2.0 * (d_x2.T @ obs), d_x2.sum(0) - 0.5 * np.cos(b) * d_h.sum(0), g.T @ h_now]
+        G = w.G  # the Huber derivative, halved (see the module docstring)
+        G.fill(0.0)
+        G[rows, actions] = clipped * (0.5 / n_batch)
+        g_sum = G.sum(axis=0)
+        np.matmul(G, C, out=w.D)
+        w.X *= w.D
+        np.matmul(w.s[now].T, w.X, out=w.dW)  # [X^T 2 s; sum(X)] transposed
+        self._gB[:] = w.dW[:d].T
+        np.subtract(w.dW[d], np.cos(b) * (g_sum @ C), out=self._gb)
+        np.matmul(G.T, w.S[now], out=self._gC)
+        self._gC -= np.outer(g_sum, sin_b)
 
-        norm = float(np.sqrt(sum(float(np.dot(gr.ravel(), gr.ravel())) for gr in grads)))
+        norm = float(np.sqrt(np.dot(self._grad, self._grad)))
         if norm > max_grad_norm:  # as clip_grad_norm_: scale by max / (norm + 1e-6)
-            scale = max_grad_norm / (norm + 1e-6)
-            grads = [gr * scale for gr in grads]
-        self._adam(grads, B, b, C)
-        return float(loss.mean()), float(q.mean())
+            self._grad *= max_grad_norm / (norm + 1e-6)
+        self._adam()
+        return float(np.add.reduce(loss)) / n_batch, float(np.add.reduce(q)) / n_batch
 
-    def _adam(self, grads: list[np.ndarray], *params: np.ndarray) -> None:
+    def _adam(self) -> None:
+        """torch.optim.Adam(fused=True)'s step, in one kernel call over the flat buffers."""
         group = self.optimizer.param_groups[0]
-        lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
         if group["weight_decay"] or group["amsgrad"] or group["maximize"]:
             raise ValueError("the fast NavHD update implements plain Adam only")
-        for p, grad, state in zip(params, grads, self._adam_state(), strict=True):
-            state["step"] += 1
-            t = float(state["step"])
-            m, v = self._view(state["exp_avg"]), self._view(state["exp_avg_sq"])
-            m *= beta1
-            m += (1.0 - beta1) * grad
-            v *= beta2
-            v += (1.0 - beta2) * grad * grad
-            bias1, bias2 = 1.0 - beta1 ** t, 1.0 - beta2 ** t
-            denom = np.sqrt(v) / np.sqrt(bias2)
-            denom += eps
-            p -= (lr / bias1) * m / denom
+        beta1, beta2 = group["betas"]
+        self._t += 1
+        for step in self._steps:  # torch's Adam adds 1 to each state step before the kernel
+            step[...] = self._t
+        flat = self._flat
+        torch._fused_adam_(
+            [flat["param"]], [flat["grad"]], [flat["exp_avg"]], [flat["exp_avg_sq"]], [],
+            [self._step], lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0,
+            eps=group["eps"], amsgrad=False, maximize=False)
