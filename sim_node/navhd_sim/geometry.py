@@ -58,6 +58,32 @@ class SensorModel:
                 np.sin(self.half_fov).tolist(), strict=True,
             )
         )  # fmt: skip
+        self._cos_half, self._sin_half = np.cos(self.half_fov), np.sin(self.half_fov)
+        self._pi_minus_yaw = math.pi - self.syaw
+        self._affine = self._affine_terms()
+
+    def _affine_terms(self) -> np.ndarray:
+        """[5, R * d]: what distances() needs of the pose, as an affine map of (1, x, y, c, s).
+
+        With c, s = cos, sin of the heading, the sensor origins (ox, oy), the walls' distances
+        (W - ox, H - oy, ox, oy) and, for each wall, cos and sin of (its normal - beam axis) are
+        all affine in (1, x, y, c, s): one matrix product gives the R = 14 rows (2 without
+        walls) for every sensor, where numpy's per-call overhead (the cost at small N) would
+        otherwise be paid for each of them.
+        """
+        zero, one = np.zeros_like(self.sx), np.ones_like(self.sx)
+        sx, sy = self.sx, self.sy
+        rows = [(zero, one, zero, sx, -sy), (zero, zero, one, sy, sx)]  # ox, oy
+        if self.arena is not None:
+            width, height = self.arena
+            rows += [(width * one, -one, zero, -sx, sy), (height * one, zero, -one, -sy, -sx),
+                     rows[0], rows[1]]  # fmt: skip
+            # normal - axis = phi - theta with phi = normal - yaw:
+            # cos = cos(phi) c + sin(phi) s, sin = sin(phi) c - cos(phi) s.
+            phi = WALL_NORMALS[:, None] - self.syaw
+            rows += [(zero, zero, zero, np.cos(p), np.sin(p)) for p in phi]
+            rows += [(zero, zero, zero, np.sin(p), -np.cos(p)) for p in phi]
+        return np.array(rows).transpose(1, 0, 2).reshape(5, -1)
 
     def origins(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sensor origins and beam-axis angles in the world. pose [N, 3] -> three [N, d]."""
@@ -73,33 +99,44 @@ class SensorModel:
         Shapes:
             pose [N, 3] (x, y, theta); circles [N, M, 3] (x, y, r) or None -> [N, d] float64.
         """
-        ox, oy, axis = self.origins(pose)
-        h = self.half_fov
-        best = np.full(ox.shape, np.inf)
+        n, d = pose.shape[0], self.sx.shape[0]
+        feat = np.empty((n, 5))
+        feat[:, 0] = 1.0
+        feat[:, 1:3] = pose[:, :2]
+        np.cos(pose[:, 2], out=feat[:, 3])
+        np.sin(pose[:, 2], out=feat[:, 4])
+        rows = (feat @ self._affine).reshape(n, -1, d)
+        ox, oy = rows[:, 0], rows[:, 1]
         if self.arena is not None:
-            width, height = self.arena
-            # Perpendicular distance to each wall, [N, d, 4]; <= 0 once the sensor is outside.
-            dist = np.stack((width - ox, height - oy, ox, oy), axis=-1)
-            off = np.abs(wrap_angle(WALL_NORMALS - axis[..., None]))
-            cos_d = np.cos(np.maximum(off - h[:, None], 0.0))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = np.where(cos_d > 1e-12, np.maximum(dist, 0.0) / cos_d, np.inf)
-            best = t.min(axis=-1)
+            # [N, 4, d] over the walls (east, north, west, south). Distances <= 0 once the
+            # sensor is outside count as 0.
+            dist = np.maximum(rows[:, 2:6], 0.0)
+            cos_off, sin_off = rows[:, 6:10], np.abs(rows[:, 10:14])
+            ch, sh = self._cos_half, self._sin_half
+            # cos(delta) = cos(off - h) when off > h, else 1 (the normal is inside the sector).
+            cos_d = cos_off * ch + sin_off * sh
+            np.copyto(cos_d, 1.0, where=cos_off >= ch)
+            # A wall at 90 degrees or more off every ray of the sector is never reached: Inf.
+            t = np.divide(dist, cos_d, out=np.full(dist.shape, np.inf), where=cos_d > 1e-12)
+            best = np.minimum.reduce(t, axis=1)
+        else:
+            best = np.full((n, d), np.inf)
         if circles is not None and circles.shape[1]:
             cx = circles[:, None, :, 0] - ox[..., None]
             cy = circles[:, None, :, 1] - oy[..., None]
             r = circles[:, None, :, 2]
-            c = np.sqrt(cx * cx + cy * cy)
-            off = np.abs(wrap_angle(np.arctan2(cy, cx) - axis[..., None]))
-            delta = np.maximum(off - h[:, None], 0.0)
+            c = np.hypot(cx, cy)
+            # off = |wrap(angle - axis)| = |(angle + pi - axis) mod 2 pi - pi|.
+            turn = np.arctan2(cy, cx) + (self._pi_minus_yaw - pose[:, 2, None])[..., None]
+            off = np.abs(np.remainder(turn, TWO_PI, out=turn) - math.pi)
+            delta = np.maximum(off - self.half_fov[:, None], 0.0, out=off)
             along = c * np.cos(delta)
             across = c * np.sin(delta)
             disc = r * r - across * across
-            t = np.where(
-                (disc >= 0.0) & (along > 0.0), along - np.sqrt(np.maximum(disc, 0.0)), np.inf
-            )
-            t = np.where(c <= r, 0.0, t)
-            best = np.minimum(best, t.min(axis=-1))
+            t = along - np.sqrt(np.maximum(disc, 0.0))
+            t[(disc < 0.0) | (along <= 0.0)] = np.inf  # the sector's edge misses the disc
+            t[c <= r] = 0.0  # the sensor is inside the disc
+            np.minimum(best, np.minimum.reduce(t, axis=-1), out=best)
         return best
 
     def to_rep117(self, dist: np.ndarray) -> np.ndarray:
@@ -153,26 +190,35 @@ def clearance(
     out_of_bounds. With walls, out_of_bounds means the centre got outside (only a push through a
     wall can do that).
 
+    The corner nearest a wall is where the footprint's axis-aligned extent ends: half extents
+    ex = |cos t| hx + |sin t| hy and ey = |sin t| hx + |cos t| hy about the centre, so the
+    corners' distance to the walls is min(x, W - x) - ex and min(y, H - y) - ey, without
+    building the four corners (`footprint_corners`).
+
     Shapes: pose [N, 3]; circles [N, M, 3] or None.
     """
-    corners = footprint_corners(pose, length, width)
-    cx, cy = corners[..., 0], corners[..., 1]
+    x, y = pose[:, 0], pose[:, 1]
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    hx, hy = 0.5 * length, 0.5 * width
+    ac, as_ = np.abs(c), np.abs(s)
     w, h = arena
-    edge = np.minimum(np.minimum(cx, w - cx), np.minimum(cy, h - cy)).min(axis=-1)
+    centre_x = np.minimum(x, w - x)  # the centre's distance to the nearer wall, < 0 outside
+    centre_y = np.minimum(y, h - y)
+    edge = np.minimum(centre_x - (ac * hx + as_ * hy), centre_y - (as_ * hx + ac * hy))
     if walls:
         gap = edge
-        x, y = pose[:, 0], pose[:, 1]
-        out = (x < 0) | (x > w) | (y < 0) | (y > h)
+        out = np.minimum(centre_x, centre_y) < 0.0  # x < 0, x > w, y < 0 or y > h
     else:
         gap = np.full(pose.shape[0], np.inf)
-        out = edge < 0
+        out = edge < 0.0
     if circles is not None and circles.shape[1]:
-        dx = circles[..., 0] - pose[:, 0:1]
-        dy = circles[..., 1] - pose[:, 1:2]
-        c, s = np.cos(pose[:, 2:3]), np.sin(pose[:, 2:3])
-        qx = np.maximum(np.abs(c * dx + s * dy) - 0.5 * length, 0.0)
-        qy = np.maximum(np.abs(c * dy - s * dx) - 0.5 * width, 0.0)
-        gap = np.minimum(gap, (np.sqrt(qx * qx + qy * qy) - circles[..., 2]).min(axis=-1))
+        # Disc centres in the robot's frame, then their distance to the rectangle.
+        dx = circles[..., 0] - x[:, None]
+        dy = circles[..., 1] - y[:, None]
+        c, s = c[:, None], s[:, None]
+        qx = np.maximum(np.abs(c * dx + s * dy) - hx, 0.0)
+        qy = np.maximum(np.abs(c * dy - s * dx) - hy, 0.0)
+        gap = np.minimum(gap, np.minimum.reduce(np.hypot(qx, qy) - circles[..., 2], axis=-1))
     return gap, out
 
 
@@ -186,12 +232,27 @@ def integrate_diff_drive(
 
     Shapes: pose [N, 3]; v_left, v_right [N] -> new pose [N, 3].
     """
-    v = 0.5 * (v_right + v_left)
+    return move_along_chord(pose, *arc_chord(v_left, v_right, wheel_base, dt))
+
+
+def arc_chord(
+    v_left: np.ndarray, v_right: np.ndarray, wheel_base: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(half the heading change, signed chord length) of `integrate_diff_drive`'s arc, [N] each.
+
+    They depend on the wheel speeds only: substeps at the same speeds share them.
+    """
     half = 0.5 * (v_right - v_left) / wheel_base * dt
-    chord = v * dt * np.sinc(half / math.pi)  # np.sinc(x) = sin(pi x) / (pi x)
+    # sin(half) / half, 1 on a straight line (what np.sinc computes, without its Python wrapper).
+    ratio = np.divide(np.sin(half), half, out=np.ones_like(half), where=half != 0.0)
+    return half, 0.5 * (v_right + v_left) * dt * ratio
+
+
+def move_along_chord(pose: np.ndarray, half: np.ndarray, chord: np.ndarray) -> np.ndarray:
+    """The pose after an arc given by `arc_chord`. pose [N, 3] -> new pose [N, 3]."""
     mid = pose[:, 2] + half
     out = np.empty_like(pose)
-    out[:, 0] = pose[:, 0] + chord * np.cos(mid)
-    out[:, 1] = pose[:, 1] + chord * np.sin(mid)
-    out[:, 2] = wrap_angle(pose[:, 2] + 2.0 * half)
+    np.add(pose[:, 0], chord * np.cos(mid), out=out[:, 0])
+    np.add(pose[:, 1], chord * np.sin(mid), out=out[:, 1])
+    out[:, 2] = wrap_angle(mid + half)
     return out
