@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from . import scalar
-from .geometry import SensorModel, apply_sonar_noise, clearance, integrate_diff_drive
+from .geometry import SensorModel, apply_sonar_noise, arc_chord, clearance, move_along_chord
 from .layout import SensorLayout
 from .profiles import SimConfig
 
@@ -36,10 +36,12 @@ class Worlds:
         pose [n, 3] (x, y, theta), m and rad, world frame with a corner of the arena at 0.
         body_vel [n, 2] (v forward m/s, omega rad/s) of the last step.
         circles [n, K + C, 3] (x, y, r): K pillars then C chasers; `chasers` is its view [n, C, 3].
+        chaser_xy [n, C, 2] is the chasers' (x, y), a view too.
         chaser_vel [n, C, 2], chaser_heading [n, C], chaser_mode [n, C] (WALK / CHASE),
         chaser_timer [n, C] steps left in the phase, chaser_pause [n, C] steps left of a pause.
         distance [n] m travelled this episode, steps [n], ranges_m [n, d] (REP 117),
-        true_dist [n, d] noise-free distances (Inf: nothing in the cone).
+        true_dist [n, d] noise-free distances (Inf: nothing in the cone),
+        gap [n] and oob [n]: `geometry.clearance` at the current pose.
     """
 
     def __init__(self, cfg: SimConfig, layout: SensorLayout, n: int) -> None:
@@ -59,6 +61,7 @@ class Worlds:
         self.circles[:, k:, 2] = cfg.chaser_radius
         self.chasers = self.circles[:, k:]
         self.statics = self.circles[:, :k]
+        self.chaser_xy = self.chasers[..., :2]
         self.chaser_vel = np.zeros((n, c, 2))
         self.chaser_heading = np.zeros((n, c))
         self.chaser_mode = np.zeros((n, c), dtype=np.int64)
@@ -71,6 +74,11 @@ class Worlds:
         self.true_dist = np.zeros((n, d))
         self.gap = np.zeros(n)
         self.oob = np.zeros(n, dtype=bool)
+        r = cfg.chaser_radius
+        self._chaser_lo = r  # the box that keeps chasers inside the arena, per axis
+        self._chaser_hi = np.array([cfg.arena_width - r, cfg.arena_height - r])
+        m = r + 0.1  # chasers walking nearer than this to a wall turn back from it
+        self._walk_lo, self._walk_hi = m, np.array([cfg.arena_width - m, cfg.arena_height - m])
         self.scalar = n == 1
         self._obs_one: np.ndarray | None = None
         self._limits = list(
@@ -156,7 +164,7 @@ class Worlds:
         else:
             out = wheels
         lim = self.cfg.max_wheel_speed
-        return np.clip(out * self.gains, -lim, lim)
+        return np.minimum(np.maximum(out * self.gains, -lim), lim)  # np.clip, minus its wrapper
 
     def _wheel_command_one(self, wheels: np.ndarray) -> np.ndarray:
         return np.array([self.wheel_command_one(*wheels[0].tolist())])
@@ -197,35 +205,40 @@ class Worlds:
             pause[switch] = 0
         np.maximum(pause - 1, 0, out=pause)
         chasing = mode == CHASE
-        plo, phi = cfg.pause_steps
         start = chasing & (pause == 0) & (u[1] < cfg.pause_prob)
-        pause[start] = (plo + np.floor(u[2] * (phi - plo + 1)).astype(np.int64))[start]
+        if start.any():  # rare: most steps skip the masked write
+            plo, phi = cfg.pause_steps
+            pause[start] = (plo + np.floor(u[2] * (phi - plo + 1)).astype(np.int64))[start]
 
-        xy = self.chasers[..., :2]
+        xy = self.chaser_xy
         head = self.chaser_heading + cfg.heading_noise * z
-        w, h = self.arena
-        m = cfg.chaser_radius + 0.1
-        cos_h, sin_h = np.cos(head), np.sin(head)
-        # Walking into a wall: mirror the heading back into the arena.
-        flip_x = ((xy[..., 0] < m) & (cos_h < 0)) | ((xy[..., 0] > w - m) & (cos_h > 0))
-        flip_y = ((xy[..., 1] < m) & (sin_h < 0)) | ((xy[..., 1] > h - m) & (sin_h > 0))
-        head = np.where(flip_x, math.pi - head, head)
-        head = np.where(flip_y, -head, head)
-        th = self.pose[:, 2:3]
-        lead = cfg.lead_time * self.body_vel[:, 0:1]
-        tx = self.pose[:, 0:1] + lead * np.cos(th)
-        ty = self.pose[:, 1:2] + lead * np.sin(th)
-        head = np.where(chasing, np.arctan2(ty - xy[..., 1], tx - xy[..., 0]), head)
+        # Walking into a wall: mirror the heading back into the arena. Per axis at once:
+        # [n, C, 2] positions against the (cos, sin) of the heading.
+        direction = np.empty((n, c, 2))
+        np.cos(head, out=direction[..., 0])
+        np.sin(head, out=direction[..., 1])
+        flip = ((xy < self._walk_lo) & (direction < 0)) | ((xy > self._walk_hi) & (direction > 0))
+        head = np.where(flip[..., 0], math.pi - head, head)
+        head = np.where(flip[..., 1], -head, head)
+        target = self.pose[:, None, :2]
+        if cfg.lead_time:
+            th = self.pose[:, 2:3]
+            lead = cfg.lead_time * self.body_vel[:, 0:1]
+            target = target + np.stack((lead * np.cos(th), lead * np.sin(th)), axis=-1)
+        to_target = target - xy
+        head = np.where(chasing, np.arctan2(to_target[..., 1], to_target[..., 0]), head)
         self.chaser_heading[:] = head
         speed = np.where(chasing, np.where(pause > 0, 0.0, cfg.chase_speed), cfg.walk_speed)
-        self.chaser_vel[..., 0] = speed * np.cos(head)
-        self.chaser_vel[..., 1] = speed * np.sin(head)
+        vel = self.chaser_vel
+        np.multiply(speed, np.cos(head), out=vel[..., 0])
+        np.multiply(speed, np.sin(head), out=vel[..., 1])
 
     def move_kinematic(self, wheels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Closed-form motion of robots and chasers over one control step, in cfg.substeps.
 
         Collisions are checked after every substep. With terminate_on_collision off, a substep
         that would overlap is not taken (the robot stops at the obstacle instead of passing it).
+        Leaves gap and oob at the final pose (`sense(..., clearance_known=True)` reuses them).
 
         Returns (collided [n], out_of_bounds [n]).
         """
@@ -235,31 +248,36 @@ class Worlds:
         cfg = self.cfg
         dts = self.dt / cfg.substeps
         vl, vr = wheels[:, 0], wheels[:, 1]
-        collided = np.zeros(self.n, dtype=bool)
-        out = np.zeros(self.n, dtype=bool)
+        # Every substep runs at the same wheel speeds: the same arc, and the same chaser shift.
+        half, chord = arc_chord(vl, vr, cfg.wheel_base, dts)
+        shift = self.chaser_vel * dts if cfg.num_chasers else None
+        # A substep taken moves the robot along an arc of length |v| dts (distance is the path).
+        arc = np.abs(0.5 * (vr + vl)) * dts
+        path = np.zeros(self.n) if not cfg.terminate_on_collision else cfg.substeps * arc
         start = self.pose.copy()
-        # Chord length / sinc(omega dts / 2) = the arc's length: distances are path lengths.
-        arc_per_chord = 1.0 / np.sinc(0.5 * (vr - vl) / cfg.wheel_base * dts / math.pi)
-        path = np.zeros(self.n)
-        for _ in range(cfg.substeps):
-            new = integrate_diff_drive(self.pose, vl, vr, cfg.wheel_base, dts)
-            if cfg.num_chasers:
-                self.chasers[..., :2] += self.chaser_vel * dts
+        for k in range(cfg.substeps):
+            new = move_along_chord(self.pose, half, chord)
+            if shift is not None:
+                self.chaser_xy += shift
                 self.confine_chasers()
             gap, oob = clearance(
                 new, cfg.robot_length, cfg.robot_width, self.arena, cfg.walls, self.circles
             )
             hit = gap <= 0.0
+            collided, out = (hit, oob) if k == 0 else (collided | hit, out | oob)
             if cfg.terminate_on_collision:
-                moved = new
-            else:
-                moved = np.where((hit | oob)[:, None], self.pose, new)
-            path += arc_per_chord * np.hypot(
-                moved[:, 0] - self.pose[:, 0], moved[:, 1] - self.pose[:, 1]
-            )
-            self.pose[:] = moved
-            collided |= hit
-            out |= oob
+                self.pose[:] = new
+                continue
+            stay = hit | oob
+            self.pose[:] = np.where(stay[:, None], self.pose, new)
+            path += np.where(stay, 0.0, arc)
+            if k == cfg.substeps - 1 and stay.any():
+                # The gap at the pose kept, after the chasers' last shift.
+                gap, oob = clearance(
+                    self.pose, cfg.robot_length, cfg.robot_width, self.arena, cfg.walls,
+                    self.circles,
+                )  # fmt: skip
+        self.gap[:], self.oob[:] = gap, oob
         self.distance += path
         self._measure_velocity(start, path)
         return collided, out
@@ -289,7 +307,7 @@ class Worlds:
         dist = 0.0
         half = 0.5 * (vr - vl) / cfg.wheel_base * dts
         arc_per_chord = half / math.sin(half) if half != 0.0 else 1.0
-        for _ in range(cfg.substeps):
+        for sub in range(cfg.substeps):
             new = scalar.integrate_diff_drive(pose, vl, vr, cfg.wheel_base, dts)
             for j, (vx, vy) in enumerate(vel):
                 c = circles[k + j]
@@ -310,6 +328,10 @@ class Worlds:
             )
             hit = gap <= 0.0
             moved = pose if (not cfg.terminate_on_collision and (hit or oob)) else new
+            if moved is pose and sub == cfg.substeps - 1:  # the gap at the pose kept
+                gap, oob = scalar.clearance(
+                    pose, cfg.robot_length, cfg.robot_width, self.arena, cfg.walls, circles
+                )
             dist += arc_per_chord * math.hypot(moved[0] - pose[0], moved[1] - pose[1])
             pose = moved
             collided = collided or hit
@@ -317,6 +339,7 @@ class Worlds:
         self.pose[0] = pose
         if circles:
             self.circles[0] = circles
+        self.gap[0], self.oob[0] = gap, oob
         self.distance[0] += dist
         self.measure_velocity_one(start, dist)
         return collided, out
@@ -332,33 +355,39 @@ class Worlds:
     def confine_chasers(self) -> None:
         """Keep chasers in the arena and out of the pillars (kinematic stand-in for contacts)."""
         cfg = self.cfg
-        r = cfg.chaser_radius
-        xy = self.chasers[..., :2]
-        np.clip(xy[..., 0], r, self.arena[0] - r, out=xy[..., 0])
-        np.clip(xy[..., 1], r, self.arena[1] - r, out=xy[..., 1])
+        xy = self.chaser_xy
+        # np.clip to the arena, per axis, without its Python wrapper.
+        np.maximum(xy, self._chaser_lo, out=xy)
+        np.minimum(xy, self._chaser_hi, out=xy)
         if cfg.num_static:
             d = xy[:, :, None, :] - self.statics[:, None, :, :2]
             dist = np.sqrt((d * d).sum(-1))
-            need = self.statics[:, None, :, 2] + r
+            need = self.statics[:, None, :, 2] + cfg.chaser_radius
             push = np.where(dist < need, need / np.maximum(dist, 1e-9) - 1.0, 0.0)
             xy += (d * push[..., None]).sum(axis=2)
 
-    def sense(self, idx: np.ndarray | slice, rng: np.random.Generator) -> None:
-        """A sensor frame for worlds `idx`: true_dist, then ranges_m (noisy in `field`)."""
+    def sense(
+        self, idx: np.ndarray | slice, rng: np.random.Generator, clearance_known: bool = False
+    ) -> None:
+        """A sensor frame for worlds `idx`: true_dist, then ranges_m (noisy in `field`).
+
+        Also gap and oob, unless `clearance_known` (move_kinematic left them at this pose).
+        """
         if self.scalar:
-            return self._sense_one(rng)
+            return self._sense_one(rng, clearance_known)
         dist = self.sensors.distances(self.pose[idx], self.circles[idx])
         self.true_dist[idx] = dist
         if self.cfg.has_noise:
             dist = apply_sonar_noise(dist, self.cfg, self.sensors.min_range, rng)
         self.ranges_m[idx] = self.sensors.to_rep117(dist)
-        cfg = self.cfg
-        self.gap[idx], self.oob[idx] = clearance(
-            self.pose[idx], cfg.robot_length, cfg.robot_width, self.arena, cfg.walls,
-            self.circles[idx],
-        )  # fmt: skip
+        if not clearance_known:
+            cfg = self.cfg
+            self.gap[idx], self.oob[idx] = clearance(
+                self.pose[idx], cfg.robot_length, cfg.robot_width, self.arena, cfg.walls,
+                self.circles[idx],
+            )  # fmt: skip
 
-    def _sense_one(self, rng: np.random.Generator) -> None:
+    def _sense_one(self, rng: np.random.Generator, clearance_known: bool = False) -> None:
         """`sense` for n = 1 in plain floats."""
         cfg = self.cfg
         pose = tuple(self.pose[0].tolist())
@@ -384,9 +413,10 @@ class Worlds:
                     obs.append(d / hi)
             self.ranges_m[0] = ranges
             self._obs_one = np.array(obs, dtype=np.float32)
-        self.gap[0], self.oob[0] = scalar.clearance(
-            pose, cfg.robot_length, cfg.robot_width, self.arena, cfg.walls, circles
-        )
+        if not clearance_known:
+            self.gap[0], self.oob[0] = scalar.clearance(
+                pose, cfg.robot_length, cfg.robot_width, self.arena, cfg.walls, circles
+            )
 
     def outcome(self, collided: np.ndarray, out: np.ndarray) -> tuple[np.ndarray, ...]:
         """Reward r = alpha - 100 beta and the episode's end, for the step just taken.
@@ -444,5 +474,5 @@ class Worlds:
         self.update_chasers(rng)
         collided, out = self.move_kinematic(effective)
         self.steps += 1
-        self.sense(slice(None), rng)
+        self.sense(slice(None), rng, clearance_known=True)
         return self.outcome(collided, out)

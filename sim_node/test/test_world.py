@@ -65,3 +65,25 @@ def test_scalar_chasers_equal_the_batched_ones(profile):
             for w, r in ((fast, r1), (ref, r2)):
                 w.reset([0], r)
     assert math.isfinite(float(fast.distance[0]))
+
+
+@pytest.mark.parametrize("n", [1, 8])
+@pytest.mark.parametrize(
+    "overrides",
+    [{}, {"terminate_on_collision": False}, {"walls": False, "num_static": 2, "num_chasers": 3}],
+)
+def test_the_step_leaves_the_clearance_of_the_final_pose(n, overrides):
+    # step_kinematic reuses the last substep's clearance instead of computing it again.
+    cfg = get_profile("field", **overrides)
+    w = Worlds(cfg, default_layout(), n)
+    rng = np.random.default_rng(3)
+    w.reset(np.arange(n), rng)
+    wheels = w.action_wheels[rng.integers(0, 4, (300, n))]
+    for k in range(300):
+        _, terminated, *_ = w.step_kinematic(wheels[k], rng)
+        gap, oob = clearance(w.pose, cfg.robot_length, cfg.robot_width, w.arena, cfg.walls,
+                             w.circles)  # fmt: skip
+        np.testing.assert_allclose(w.gap, gap, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(w.oob, oob)
+        if terminated.any():
+            w.reset(np.flatnonzero(terminated), rng)
