@@ -21,7 +21,14 @@ import math
 import numpy as np
 
 from . import scalar
-from .geometry import SensorModel, apply_sonar_noise, arc_chord, clearance, move_along_chord
+from .geometry import (
+    SensorModel,
+    apply_sonar_noise,
+    arc_chord,
+    clearance,
+    move_along_chord,
+    wrap_angle,
+)
 from .layout import SensorLayout
 from .profiles import SimConfig
 
@@ -218,8 +225,9 @@ class Worlds:
         np.cos(head, out=direction[..., 0])
         np.sin(head, out=direction[..., 1])
         flip = ((xy < self._walk_lo) & (direction < 0)) | ((xy > self._walk_hi) & (direction > 0))
-        head = np.where(flip[..., 0], math.pi - head, head)
-        head = np.where(flip[..., 1], -head, head)
+        if flip.any():
+            head = np.where(flip[..., 0], math.pi - head, head)
+            head = np.where(flip[..., 1], -head, head)
         target = self.pose[:, None, :2]
         if cfg.lead_time:
             th = self.pose[:, 2:3]
@@ -228,7 +236,9 @@ class Worlds:
         to_target = target - xy
         head = np.where(chasing, np.arctan2(to_target[..., 1], to_target[..., 0]), head)
         self.chaser_heading[:] = head
-        speed = np.where(chasing, np.where(pause > 0, 0.0, cfg.chase_speed), cfg.walk_speed)
+        speed = np.where(chasing, cfg.chase_speed, cfg.walk_speed)
+        if pause.any():
+            speed[chasing & (pause > 0)] = 0.0  # a chaser pausing stands still
         vel = self.chaser_vel
         np.multiply(speed, np.cos(head), out=vel[..., 0])
         np.multiply(speed, np.sin(head), out=vel[..., 1])
@@ -285,11 +295,10 @@ class Worlds:
     def _measure_velocity(self, start: np.ndarray, path: np.ndarray) -> None:
         """body_vel from the step's motion: signed path length / dt and heading change / dt."""
         dt = self.dt
-        dx, dy = self.pose[:, 0] - start[:, 0], self.pose[:, 1] - start[:, 1]
-        forward = dx * np.cos(start[:, 2]) + dy * np.sin(start[:, 2])
-        self.body_vel[:, 0] = np.where(forward < 0.0, -path, path) / dt
-        dth = (self.pose[:, 2] - start[:, 2] + math.pi) % (2 * math.pi) - math.pi
-        self.body_vel[:, 1] = dth / dt
+        d = self.pose - start
+        forward = d[:, 0] * np.cos(start[:, 2]) + d[:, 1] * np.sin(start[:, 2])
+        np.divide(np.where(forward < 0.0, -path, path), dt, out=self.body_vel[:, 0])
+        np.divide(wrap_angle(d[:, 2]), dt, out=self.body_vel[:, 1])
 
     def move_kinematic_one(self, vl: float, vr: float) -> tuple[bool, bool]:
         """`move_kinematic` for n = 1 in plain floats (scalar.py explains why)."""
