@@ -28,6 +28,12 @@ from .layout import SensorLayout, default_layout
 from .profiles import SimConfig, get_profile
 from .world import Worlds
 
+# infos' keys; each also comes with its "_key" mask.
+_INFO_KEYS = (
+    "distance", "collision", "out_of_bounds", "min_range", "clearance", "ranges_m", "pose",
+    "steps",
+)  # fmt: skip
+
 
 class VectorMicrobotEnv(VectorEnv):
     """`num_envs` MicrobotEnv worlds in one batched, kinematic simulation.
@@ -70,6 +76,9 @@ class VectorMicrobotEnv(VectorEnv):
         self._needs_reset = np.zeros(num_envs, dtype=bool)
         self._started = False
         self._mask = np.ones(num_envs, dtype=bool)
+        self._info_masks = {f"_{k}": self._mask for k in _INFO_KEYS}
+        # step() passes the profile's wheel speeds on unchecked when they are all finite.
+        self._actions_finite = bool(np.isfinite(self.worlds.action_wheels).all())
 
     @property
     def np_random(self) -> np.random.Generator:
@@ -107,25 +116,33 @@ class VectorMicrobotEnv(VectorEnv):
         acts = np.asarray(actions)
         if acts.shape != (self.num_envs,) or acts.dtype.kind not in "iu":
             raise ValueError(f"actions must be ints of shape ({self.num_envs},), got {acts!r}")
-        if acts.min() < 0 or acts.max() > 3:
+        if acts.astype(np.uint64).max() > 3:  # negative actions wrap to huge values
             raise ValueError(f"actions must be in 0..3, got {acts}")
-        return self.step_wheels(self.worlds.action_wheels[acts])
+        wheels = self.worlds.action_wheels[acts]
+        return self._step(wheels) if self._actions_finite else self.step_wheels(wheels)
 
     def step_wheels(
         self, wheels: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Step with explicit (v_left, v_right) [N, 2] m/s instead of actions."""
-        w = self.worlds
         wheels = np.asarray(wheels, dtype=np.float64)
         if wheels.shape != (self.num_envs, 2) or not np.isfinite(wheels).all():
             raise ValueError(f"wheels must be finite with shape ({self.num_envs}, 2)")
+        return self._step(wheels)
+
+    def _step(
+        self, wheels: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """step_wheels() on checked wheel speeds [N, 2]."""
+        w = self.worlds
         resetting = self._needs_reset
-        if resetting.all():
+        num_resetting = np.count_nonzero(resetting)
+        if num_resetting == self.num_envs:
             reward = np.zeros(self.num_envs)
             terminated = truncated = collision = out = np.zeros(self.num_envs, dtype=bool)
         else:
             reward, terminated, truncated, collision, out = w.step_kinematic(wheels, self._rng)
-        if resetting.any():
+        if num_resetting:
             idx = np.flatnonzero(resetting)
             w.reset(idx, self._rng)
             reward[idx] = 0.0
@@ -138,18 +155,17 @@ class VectorMicrobotEnv(VectorEnv):
 
     def _infos(self, collision: np.ndarray, out: np.ndarray) -> dict:
         w = self.worlds
-        mask = self._mask
         infos = {
             "distance": w.distance.copy(),
             "collision": collision,
             "out_of_bounds": out,
-            "min_range": w.true_dist.min(axis=1),
+            "min_range": np.minimum.reduce(w.true_dist, axis=1),
             "clearance": w.gap.copy(),
             "ranges_m": w.ranges_m.astype(np.float32),
             "pose": w.pose.copy(),
             "steps": w.steps.copy(),
         }
-        infos.update({f"_{k}": mask for k in list(infos)})
+        infos.update(self._info_masks)  # each "_key" mask: every sub-env has every key
         return infos
 
     def close_extras(self, **kwargs: Any) -> None:
