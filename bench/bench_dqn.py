@@ -16,9 +16,9 @@ Measured:
 Note: SB3's DQN is not Double DQN (its target takes one fewer forward pass); ours is.
 
 Target (issue 3): at least 3x SB3's env steps/s at equal settings. Writes bench/results/dqn.json.
-Where the time goes (profiled): with one env our loop is mostly the update (~0.3 ms, numpy,
-`navhd_fast`); with 8 envs the simulator's own step (~0.45 ms per vector step, paid by both
-sides alike) is about half of our loop, which caps the ratio well below SB3's overhead ratio.
+Where the time goes: `per_vector_step_us` puts the simulator's own step (paid by both sides
+alike, measured alone in this run) beside each learner's whole vector step; SB3's time over the
+sim's is the ratio a learner with free acting and updates would reach.
 
     .venv/bin/python bench/bench_dqn.py [--steps 20000] [--rounds 3] [--num-envs 1 8]
 """
@@ -127,6 +127,18 @@ def _rates(env_steps: int, updates: int, wall: float, cpu: float) -> dict[str, f
             "env_steps": env_steps, "updates": updates, "wall_s": wall, "cpu_s": cpu}
 
 
+def sim_step_us(num_envs: int, steps: int, seed: int) -> float:
+    """The simulator's own cost per vector step (random actions, autoreset), which both
+    learners pay: with it, SB3's time per vector step bounds the ratio any learner can reach."""
+    env = VectorMicrobotEnv(num_envs, seed=seed)
+    env.reset(seed=seed)
+    actions = np.random.default_rng(seed).integers(0, 4, size=(steps, num_envs))
+    t0 = time.perf_counter()
+    for a in actions:
+        env.step(a)
+    return (time.perf_counter() - t0) / steps * 1e6
+
+
 def sb3_model(num_envs: int, seed: int) -> DQN:
     torch.manual_seed(seed)
     env = SB3VectorAdapter(VectorMicrobotEnv(num_envs, seed=seed))
@@ -196,13 +208,20 @@ def main() -> int:
                                       / med["sb3"]["env_steps_per_cpu_s"])
         med["round_ratios"] = [o["env_steps_per_s"] / b["env_steps_per_s"]
                                for o, b in zip(ours, sb3, strict=True)]
+        sim_us = statistics.median(sim_step_us(num_envs, 2000, seed=r) for r in range(args.rounds))
+        sb3_us = num_envs / med["sb3"]["env_steps_per_s"] * 1e6
+        med["per_vector_step_us"] = {
+            "sim": sim_us, "navhd": num_envs / med["navhd"]["env_steps_per_s"] * 1e6,
+            "sb3": sb3_us, "ratio_bound_if_learner_free": sb3_us / sim_us}
         results["training"][f"num_envs={num_envs}"] = med
         print(f"num_envs={num_envs}: navhd {med['navhd']['env_steps_per_s']:.0f} env steps/s, "
               f"{med['navhd']['updates_per_s']:.0f} updates/s; SB3 "
               f"{med['sb3']['env_steps_per_s']:.0f} env steps/s, "
               f"{med['sb3']['updates_per_s']:.0f} updates/s; ratio "
               f"{med['env_steps_ratio']:.2f}x env steps, {med['updates_ratio']:.2f}x updates "
-              f"(CPU-time ratio {med['env_steps_ratio_cpu']:.2f}x)")
+              f"(CPU-time ratio {med['env_steps_ratio_cpu']:.2f}x); per vector step: sim "
+              f"{sim_us:.0f} us, navhd {med['per_vector_step_us']['navhd']:.0f} us, SB3 "
+              f"{sb3_us:.0f} us")
     ours_u = statistics.median(ours_update_rate(args.updates, r) for r in range(args.rounds))
     sb3_u = statistics.median(sb3_update_rate(args.updates, r) for r in range(args.rounds))
     results["update_only"] = {"navhd_updates_per_s": ours_u, "sb3_updates_per_s": sb3_u,

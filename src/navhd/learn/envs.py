@@ -174,7 +174,8 @@ class VectorStepper:
         self._ret += np.where(valid, rewards, 0.0)
         self._len += valid
         finished = []
-        for i in np.flatnonzero(done):
+        ended = np.flatnonzero(done).tolist()
+        for i in ended:
             finished.append(
                 EpisodeStats(
                     reward=float(self._ret[i]),
@@ -198,4 +199,4 @@ class VectorStepper:
                 terminated[valid],
                 truncated[valid],
             )
-        return StepResult(valid, transitions, finished, [int(i) for i in np.flatnonzero(done)])
+        return StepResult(valid, transitions, finished, ended)
