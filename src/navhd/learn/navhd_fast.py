@@ -25,10 +25,12 @@ What makes it fast, beyond the closed form:
 - Work arrays are preallocated per batch size: a [2B, n] float32 temporary is 128 KiB, which
   glibc serves with mmap, so allocating it per operation costs a page-fault storm each time.
 - x2 = 2 B s + b is one product [2 s, 1] [B^T; b], and its gradient one product the other way.
-- The target model's derived arrays ([B^T; b], C sin(b)) are cached and rebuilt when its tensors'
+- The target model's [B^T; b] is cached and rebuilt when its tensors'
   version counters move (the target sync is an in-place copy_, which bumps them).
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import torch
@@ -36,37 +38,43 @@ from torch import nn
 
 
 class _TargetCache:
-    """[B^T; b] and C sin(b) of the target model, rebuilt when its tensors change."""
+    """[B^T; b] and C^T of the target model, rebuilt when its tensors change."""
 
     def __init__(self, target: nn.Module) -> None:
-        self.tensors = (target.B, target.b, target.C)
+        self.B, self.b, self.C = target.B, target.b, target.C
         self.key: tuple[int, ...] | None = None
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        key = tuple(v for t in self.tensors for v in (t._version, t.data_ptr()))
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        B, b, C = self.B, self.b, self.C
+        key = (B._version, b._version, C._version, B.data_ptr(), b.data_ptr(), C.data_ptr())
         if key != self.key:
-            B, b, C = (t.detach().numpy() for t in self.tensors)
-            self.W = np.ascontiguousarray(np.vstack([B.T, b]))
-            self.CT = np.ascontiguousarray(C.T)
-            self.offset = C @ np.sin(b)
+            self.W = np.ascontiguousarray(np.vstack([B.detach().numpy().T, b.detach().numpy()]))
+            self.CT = np.ascontiguousarray(C.detach().numpy().T)
             self.key = key
-        return self.W, self.CT, self.offset
+        return self.W, self.CT
 
 
 class _Work:
-    """Preallocated work arrays for one batch size."""
+    """Preallocated work arrays for one batch size B.
+
+    The inputs [2 s, 1] hold the batch's observations, then a row [0, 1], then its next
+    observations: that middle row's phase is b itself, so sin(b), cos(b) and C sin(b) come out
+    of the batch's own sin, cos and product instead of three more calls.
+    """
 
     def __init__(self, batch: int, n: int, d: int, k: int) -> None:
         f32 = np.float32
-        self.s = np.ones((2 * batch, d + 1), f32)  # [2 obs, 1; 2 next_obs, 1]
+        self.s = np.ones((2 * batch + 1, d + 1), f32)
+        self.s[batch, :d] = 0.0
         self.W = np.empty((d + 1, n), f32)  # [B^T; b]
-        self.S = np.empty((2 * batch, n), f32)  # phases x2, then their sines
-        self.xt = np.empty((batch, n), f32)  # target net's phases, then its sines
+        self.S = np.empty((2 * batch + 1, n), f32)  # phases x2, then their sines
+        self.xt = np.empty((batch + 1, n), f32)  # target net's phases, then their sines
+        self.cos = np.empty((batch + 1, n), f32)  # cos(x2) of the batch, then cos(b)
         self.D = np.empty((batch, n), f32)
-        self.X = np.empty((batch, n), f32)
         self.G = np.zeros((batch, k), f32)
         self.dW = np.empty((d + 1, n), f32)  # [dL/dB^T; sum(X)]
         self.rows = np.arange(batch)
+        self.next_rows = self.rows + 1
 
 
 class FastNavHDUpdate:
@@ -163,50 +171,52 @@ class FastNavHDUpdate:
         if w is None:
             w = self._work[n_batch] = _Work(n_batch, self.n, d, self.k)
         rows = w.rows
-        now = slice(0, n_batch)
 
-        # Online net on [obs; next_obs] in one product: x2 = [2 s, 1] [B^T; b].
-        np.multiply(obs, 2.0, out=w.s[now, :d])
-        np.multiply(next_obs, 2.0, out=w.s[n_batch:, :d])
+        # Online net on [obs; 0; next_obs] in one product: x2 = [2 s, 1] [B^T; b].
+        mid = n_batch  # the row whose phase is b
+        np.multiply(obs, 2.0, out=w.s[:mid, :d])
+        np.multiply(next_obs, 2.0, out=w.s[mid + 1:, :d])
         w.W[:d] = B.T
         w.W[d] = b
         np.matmul(w.s, w.W, out=w.S)
-        np.cos(w.S[now], out=w.X)  # for the gradient, before the sines overwrite the phases
+        np.cos(w.S[:mid + 1], out=w.cos)  # for the gradient, before the sines overwrite them
         np.sin(w.S, out=w.S)
-        sin_b = np.sin(b)
         q_all = w.S @ C.T
-        q_all -= C @ sin_b
+        q_all -= q_all[mid]  # C sin(b)
         q_all *= 0.5
-        next_actions = q_all[n_batch:].argmax(axis=1)  # Double DQN: online net chooses ...
-        tW, tCT, t_offset = self._target.arrays()
-        np.matmul(w.s[n_batch:], tW, out=w.xt)
+        next_actions = q_all[mid + 1:].argmax(axis=1)  # Double DQN: online net chooses ...
+        tW, tCT = self._target.arrays()
+        np.matmul(w.s[mid:], tW, out=w.xt)  # [0; next_obs] rows: the first is the target's b
         np.sin(w.xt, out=w.xt)
         q_next = w.xt @ tCT
-        q_next -= t_offset
-        next_q = 0.5 * q_next[rows, next_actions]  # ... the target net values it
+        next_q = q_next[w.next_rows, next_actions]  # ... the target net values it
+        next_q -= q_next[0, next_actions]
+        next_q *= 0.5
         y = rewards + gamma * (1.0 - dones) * next_q  # equation (5)
         q = q_all[rows, actions]
         diff = q - y
         clipped = np.minimum(np.maximum(diff, -delta), delta)
-        loss = clipped * (diff - 0.5 * clipped)  # Huber: 0.5 d^2 inside delta, linear outside
+        # Huber: 0.5 d^2 inside delta, linear outside; = clipped (diff - clipped / 2) either way
+        loss_sum = float(np.dot(clipped, diff)) - 0.5 * float(np.dot(clipped, clipped))
 
         G = w.G  # the Huber derivative, halved (see the module docstring)
         G.fill(0.0)
         G[rows, actions] = clipped * (0.5 / n_batch)
-        g_sum = G.sum(axis=0)
+        g_sum = np.add.reduce(G, axis=0)
         np.matmul(G, C, out=w.D)
-        w.X *= w.D
-        np.matmul(w.s[now].T, w.X, out=w.dW)  # [X^T 2 s; sum(X)] transposed
+        X = w.cos[:mid]
+        X *= w.D
+        np.matmul(w.s[:mid].T, X, out=w.dW)  # [X^T 2 s; sum(X)] transposed
         self._gB[:] = w.dW[:d].T
-        np.subtract(w.dW[d], np.cos(b) * (g_sum @ C), out=self._gb)
-        np.matmul(G.T, w.S[now], out=self._gC)
-        self._gC -= np.outer(g_sum, sin_b)
+        np.subtract(w.dW[d], w.cos[mid] * (g_sum @ C), out=self._gb)
+        np.matmul(G.T, w.S[:mid], out=self._gC)
+        self._gC -= g_sum[:, None] * w.S[mid]
 
-        norm = float(np.sqrt(np.dot(self._grad, self._grad)))
+        norm = math.sqrt(float(np.dot(self._grad, self._grad)))
         if norm > max_grad_norm:  # as clip_grad_norm_: scale by max / (norm + 1e-6)
             self._grad *= max_grad_norm / (norm + 1e-6)
         self._adam()
-        return float(np.add.reduce(loss)) / n_batch, float(np.add.reduce(q)) / n_batch
+        return loss_sum / n_batch, float(np.add.reduce(q)) / n_batch
 
     def _adam(self) -> None:
         """torch.optim.Adam(fused=True)'s step, in one kernel call over the flat buffers."""
