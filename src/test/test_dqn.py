@@ -73,6 +73,24 @@ def test_replay_buffer_batch_larger_than_capacity() -> None:
     assert sorted(buf.actions.tolist()) == [4, 5, 6]
 
 
+def test_replay_sampling_is_uniform_and_resumes_its_stream() -> None:
+    buf = ReplayBuffer(capacity=50, obs_dim=1, seed=3)
+    ids = np.arange(50)
+    buf.add(ids[:, None] / 100, ids, ids.astype(np.float32), ids[:, None] / 100,
+            np.zeros(50, bool))
+    counts = np.bincount(np.concatenate([buf.sample_numpy(64)[1] for _ in range(400)]),
+                         minlength=50)
+    assert counts.min() > 0.8 * counts.mean() and counts.max() < 1.2 * counts.mean()
+    for _ in range(70):  # stop inside a block of pre-drawn floats, not at its start
+        buf.sample(64)
+    saved = buf.state_dict()
+    want = [buf.sample_numpy(64)[1] for _ in range(100)]  # crosses into the next block
+    resumed = ReplayBuffer(capacity=50, obs_dim=1, seed=99)
+    resumed.load_state_dict(saved)
+    for expected in want:
+        np.testing.assert_array_equal(resumed.sample(64).actions.numpy(), expected)
+
+
 def test_observe_refuses_bad_transitions() -> None:
     trainer = DQNTrainer(build("navhd", n=16, d=2, k=4), seed=0)
     good = dict(obs=np.full((1, 2), 0.5, np.float32), actions=np.array([1]),

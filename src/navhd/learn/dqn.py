@@ -152,8 +152,9 @@ class DQNTrainer:
         eps = self.epsilon if epsilon is None else epsilon
         n = len(obs)
         if eps > 0.0:  # greedy calls (evaluation) leave the exploration RNG stream untouched
-            explore = self.rng.random(n) < eps
-            random_actions = self.rng.integers(0, self.k, size=n)
+            u = self.rng.random((2, n))  # one generator call: whether to explore, and where
+            explore = u[0] < eps
+            random_actions = (u[1] * self.k).astype(np.int64)
             if explore.all():
                 return random_actions
         if self._fast is not None:
@@ -271,7 +272,7 @@ def train_loop(
            and time.perf_counter() < t_end):
         result = stepper.step(trainer.act(stepper.obs))
         trainer.observe(result.transitions, validate=False)
-        trainer.env_steps += int(result.valid.sum())
+        trainer.env_steps += len(result.transitions.actions)  # the valid rows
         vector_steps += 1
         for stats in result.finished:
             trainer.episodes += 1

@@ -103,13 +103,17 @@ class FastNavHDUpdate:
 
     # ------------------------------------------------------------------ flat buffers
     def _binding_key(self) -> tuple:
-        # optimizer.load_state_dict replaces the whole state dict; holding it keeps its id unique
-        return (self.optimizer.state, *(p.data_ptr() for p in self.params))
+        # optimizer.load_state_dict replaces the whole state dict (held here, so compared by
+        # identity); load_state_dict on the model copies in place, so the pointers stay
+        B, b, C = self.params
+        return (self.optimizer.state, B.data_ptr(), b.data_ptr(), C.data_ptr())
 
     def _is_bound(self) -> bool:
         key = self._bound
-        return (key is not None and self.optimizer.state is key[0]
-                and all(p.data_ptr() == ptr for p, ptr in zip(self.params, key[1:], strict=True)))
+        if key is None or self.optimizer.state is not key[0]:
+            return False
+        B, b, C = self.params
+        return (B.data_ptr(), b.data_ptr(), C.data_ptr()) == key[1:]
 
     def _bind(self) -> None:
         """Point B, b, C and their Adam moments at one flat buffer each (values kept)."""

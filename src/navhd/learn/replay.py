@@ -1,6 +1,8 @@
 """A preallocated experience-replay ring buffer returning named batches (like SB3's)."""
 from __future__ import annotations
 
+import hashlib
+import warnings
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -22,6 +24,43 @@ class ReplayBatch(NamedTuple):
     dones: torch.Tensor
 
 
+class UniformIndexSampler:
+    """Uniform indices in [0, size) for replay batches, from blocks of pre-drawn floats.
+
+    One generator call per ~64 batches instead of one per batch: inside a training loop a
+    generator call is a cold path costing ~15 us, while floor(u * size) on a slice of the block
+    is two small array operations. The stream is a pure function of the seed and of the sizes
+    asked for; `state_dict` records where in which block it stands, so a resumed run draws the
+    very indices the interrupted one would have.
+    """
+
+    BLOCK = 4096
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self._start_state = self.rng.bit_generator.state  # before the current block was drawn
+        self._block = np.empty(0)
+        self._next = 0
+
+    def indices(self, size: int, n: int) -> np.ndarray:
+        if self._next + n > len(self._block):
+            self._start_state = self.rng.bit_generator.state
+            self._block = self.rng.random(max(self.BLOCK, n))
+            self._next = 0
+        u = self._block[self._next:self._next + n]
+        self._next += n
+        return (u * size).astype(np.intp)  # floor: u < 1, so every index < size
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"state": self._start_state, "block": len(self._block), "next": self._next}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["state"]
+        self._start_state = state["state"]
+        self._block = self.rng.random(state["block"]) if state["block"] else np.empty(0)
+        self._next = state["next"]
+
+
 class ReplayBuffer:
     """Fixed-capacity ring buffer of transitions; the oldest are overwritten when full.
 
@@ -41,9 +80,10 @@ class ReplayBuffer:
         self.obs, self.next_obs = self._rows[:, :d], self._rows[:, d:2 * d]
         self.rewards, self.dones = self._rows[:, 2 * d], self._rows[:, 2 * d + 1]
         self.actions = torch.zeros(capacity, dtype=torch.int64)
+        self._rows_np, self._actions_np = self._rows.numpy(), self.actions.numpy()  # shared
         self.pos = 0  # next slot to write
         self.size = 0
-        self.generator = torch.Generator().manual_seed(seed)
+        self.sampler = UniformIndexSampler(seed)
 
     def __len__(self) -> int:
         return self.size
@@ -66,7 +106,7 @@ class ReplayBuffer:
             obs, actions, rewards, next_obs, terminated = (
                 x[-self.capacity:] for x in (obs, actions, rewards, next_obs, terminated))
             n = self.capacity
-        d, rows, acts = self.obs_dim, self._rows.numpy(), self.actions.numpy()  # shared memory
+        d, rows, acts = self.obs_dim, self._rows_np, self._actions_np
         first = min(n, self.capacity - self.pos)  # the part before the end, then the wrap
         for dst, src in ((slice(self.pos, self.pos + first), slice(0, first)),
                          (slice(0, n - first), slice(first, n))):
@@ -84,7 +124,7 @@ class ReplayBuffer:
         """Uniform sample with replacement."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = torch.randint(0, self.size, (batch_size,), generator=self.generator)
+        idx = torch.from_numpy(self.sampler.indices(self.size, batch_size))
         rows, d = self._rows[idx], self.obs_dim
         return ReplayBatch(rows[:, :d], self.actions[idx], rows[:, 2 * d], rows[:, d:2 * d],
                            rows[:, 2 * d + 1])
@@ -93,9 +133,9 @@ class ReplayBuffer:
         """`sample` as numpy arrays (obs, actions, rewards, next_obs, dones), same RNG stream."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = torch.randint(0, self.size, (batch_size,), generator=self.generator).numpy()
-        rows, d = self._rows.numpy()[idx], self.obs_dim
-        return (rows[:, :d], self.actions.numpy()[idx], rows[:, 2 * d], rows[:, d:2 * d],
+        idx = self.sampler.indices(self.size, batch_size)
+        rows, d = self._rows_np[idx], self.obs_dim
+        return (rows[:, :d], self._actions_np[idx], rows[:, 2 * d], rows[:, d:2 * d],
                 rows[:, 2 * d + 1])
 
     def state_dict(self) -> dict[str, Any]:
@@ -104,7 +144,7 @@ class ReplayBuffer:
             "capacity": self.capacity, "obs_dim": self.obs_dim, "pos": self.pos, "size": n,
             "obs": self.obs[:n].clone(), "next_obs": self.next_obs[:n].clone(),
             "actions": self.actions[:n].clone(), "rewards": self.rewards[:n].clone(),
-            "dones": self.dones[:n].clone(), "generator": self.generator.get_state(),
+            "dones": self.dones[:n].clone(), "sampler": self.sampler.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -117,4 +157,11 @@ class ReplayBuffer:
         for name in ("obs", "next_obs", "actions", "rewards", "dones"):
             getattr(self, name)[:n] = state[name]
         self.pos, self.size = state["pos"], n
-        self.generator.set_state(state["generator"])
+        if "sampler" in state:
+            self.sampler.load_state_dict(state["sampler"])
+        else:  # written before the block sampler: its torch generator stream cannot continue
+            seed = int.from_bytes(hashlib.sha256(state["generator"].numpy().tobytes())
+                                  .digest()[:8], "little")
+            self.sampler = UniformIndexSampler(seed)
+            warnings.warn("replay state from an older version (torch generator): batches are "
+                          "sampled from a new stream seeded by it", stacklevel=2)
