@@ -114,16 +114,13 @@ def clearance(
     c, s = math.cos(th), math.sin(th)
     hx, hy = 0.5 * length, 0.5 * width
     aw, ah = arena
-    edge = INF
-    for lx, ly in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)):
-        cx = x + c * lx - s * ly
-        cy = y + s * lx + c * ly
-        e = min(min(cx, aw - cx), min(cy, ah - cy))
-        if e < edge:
-            edge = e
+    ac, as_ = abs(c), abs(s)
+    centre_x = min(x, aw - x)  # the centre's distance to the nearer wall, < 0 outside
+    centre_y = min(y, ah - y)
+    edge = min(centre_x - (ac * hx + as_ * hy), centre_y - (as_ * hx + ac * hy))
     if walls:
         gap = edge
-        out = x < 0 or x > aw or y < 0 or y > ah
+        out = centre_x < 0.0 or centre_y < 0.0
     else:
         gap = INF
         out = edge < 0
