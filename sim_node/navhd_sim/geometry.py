@@ -165,16 +165,6 @@ def apply_sonar_noise(
     return np.where(u[2] < cfg.missed_echo_prob, np.inf, out)
 
 
-def footprint_corners(pose: np.ndarray, length: float, width: float) -> np.ndarray:
-    """World corners of the footprint rectangle. pose [N, 3] -> [N, 4, 2] (counter-clockwise)."""
-    hx, hy = 0.5 * length, 0.5 * width
-    local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
-    c, s = np.cos(pose[:, 2:3]), np.sin(pose[:, 2:3])
-    x = pose[:, 0:1] + c * local[:, 0] - s * local[:, 1]
-    y = pose[:, 1:2] + s * local[:, 0] + c * local[:, 1]
-    return np.stack((x, y), axis=-1)
-
-
 def clearance(
     pose: np.ndarray,
     length: float,
@@ -193,7 +183,7 @@ def clearance(
     The corner nearest a wall is where the footprint's axis-aligned extent ends: half extents
     ex = |cos t| hx + |sin t| hy and ey = |sin t| hx + |cos t| hy about the centre, so the
     corners' distance to the walls is min(x, W - x) - ex and min(y, H - y) - ey, without
-    building the four corners (`footprint_corners`).
+    building the four corners.
 
     Shapes: pose [N, 3]; circles [N, M, 3] or None.
     """

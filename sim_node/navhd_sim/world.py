@@ -314,8 +314,7 @@ class Worlds:
         aw, ah = self.arena
         collided = out = False
         dist = 0.0
-        half = 0.5 * (vr - vl) / cfg.wheel_base * dts
-        arc_per_chord = half / math.sin(half) if half != 0.0 else 1.0
+        arc = abs(0.5 * (vr + vl)) * dts  # the path of a substep taken, as move_kinematic
         for sub in range(cfg.substeps):
             new = scalar.integrate_diff_drive(pose, vl, vr, cfg.wheel_base, dts)
             for j, (vx, vy) in enumerate(vel):
@@ -341,7 +340,8 @@ class Worlds:
                 gap, oob = scalar.clearance(
                     pose, cfg.robot_length, cfg.robot_width, self.arena, cfg.walls, circles
                 )
-            dist += arc_per_chord * math.hypot(moved[0] - pose[0], moved[1] - pose[1])
+            if moved is new:
+                dist += arc
             pose = moved
             collided = collided or hit
             out = out or oob
