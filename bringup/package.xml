@@ -10,6 +10,7 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>navhd</exec_depend>
+  <exec_depend>rclpy</exec_depend>
   <exec_depend>navhd_sim</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import io
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
+from navhd_bringup.runner import Runner, Running
+from navhd_bringup.scenarios import NodeSpec
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -36,7 +40,55 @@ def test_duration_run_forwards_logs_and_stops_cleanly(untrained_checkpoint):
     assert proc.returncode == 0, out
     assert "[sim_node]" in out and "[policy_node]" in out
     assert "model navhd v1 (8 sensors)" in out  # the policy node's start line, forwarded
+    # the duration is counted once both nodes are in the graph, so it never cuts one off mid-import
+    assert "all 2 nodes up after" in out
+    assert out.index("model navhd v1") < out.index("exited with")
     assert out.count("exited with") == 2
+
+
+# A node that needs `delay` seconds before it joins the graph, like one importing torch cold.
+LATE_NODE = """
+import sys, time
+time.sleep(float(sys.argv[1]))
+import rclpy
+rclpy.init()
+node = rclpy.create_node("late_node", namespace="/navhd_test_late")
+try:
+    rclpy.spin(node)
+except BaseException:
+    pass
+"""
+
+
+def late_runner(*code_args: str) -> Runner:
+    runner = Runner("sim", namespace="/navhd_test_late", out=io.StringIO())
+    proc = subprocess.Popen([sys.executable, "-c", LATE_NODE, *code_args], start_new_session=True)
+    spec = NodeSpec("test", "late", "late_node")
+    runner.nodes.append(Running(spec, proc, threading.Thread(target=lambda: None)))
+    return runner
+
+
+def test_wait_until_up_waits_for_a_late_node_to_join_the_graph():
+    runner = late_runner("3")
+    t0 = time.monotonic()
+    try:
+        assert runner.wait_until_up(threading.Event()) is None
+        waited = time.monotonic() - t0
+    finally:
+        runner.nodes[0].pump.start()
+        runner.stop()
+    assert waited >= 3.0
+    assert "all 1 nodes up after" in runner.out.getvalue()
+
+
+def test_wait_until_up_returns_a_required_node_that_died_first():
+    runner = late_runner("not-a-number")  # ValueError before rclpy: the process exits 1
+    try:
+        died = runner.wait_until_up(threading.Event())
+    finally:
+        runner.nodes[0].pump.start()
+        runner.stop()
+    assert died is runner.nodes[0] and died.returncode == 1
 
 
 def test_ctrl_c_stops_every_node(untrained_checkpoint):

@@ -4,7 +4,8 @@ Each node runs as `<prefix>/lib/<package>/<executable> --ros-args -r __ns:=<ns> 
 --params-file config/<scenario>.yaml [-p name:=value ...]`, found through the ament index as
 `ros2 run` finds it. Their output is forwarded line by line with a `[name]` prefix. On Ctrl-C or
 SIGTERM, when `duration` runs out, or when a required node exits, every node gets SIGINT (rclpy's
-clean shutdown), then SIGTERM and SIGKILL if it lingers.
+clean shutdown), then SIGTERM and SIGKILL if it lingers. `duration` counts from the moment every
+node has joined the ROS graph, not from process start: importing torch alone can take seconds.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from navhd_bringup.scenarios import SCENARIOS, NodeSpec
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
 GRACE_S = 5.0
+READY_TIMEOUT_S = 60.0  # past this, a missing node is reported and the duration starts anyway
 
 
 def config_path(scenario: str) -> Path:
@@ -170,6 +172,33 @@ class Runner:
             node.pump.join(timeout=2.0)
             self.log("bringup", f"{node.spec.name} exited with {node.returncode}")
 
+    def wait_until_up(self, stop_requested: threading.Event) -> Running | None:
+        """Block until every node is in the ROS graph (or READY_TIMEOUT_S passes, or a stop is
+        requested). Returns the required node that died meanwhile, if one did."""
+        from navhd_bringup.graph_watch import GraphWatch, join_name
+
+        t0 = time.monotonic()
+        wanted = {join_name(self.namespace, n.spec.name) for n in self.nodes}
+        with GraphWatch(self.env) as graph:
+            while not stop_requested.is_set():
+                died = self.poll()
+                if died is not None:
+                    return died
+                missing = wanted - graph.present()
+                waited = time.monotonic() - t0
+                if not missing:
+                    self.log("bringup", f"all {len(wanted)} nodes up after {waited:.1f} s")
+                    return None
+                if waited > READY_TIMEOUT_S:
+                    self.log(
+                        "bringup",
+                        f"not in the ROS graph after {waited:.0f} s: {', '.join(sorted(missing))};"
+                        " counting the duration from now",
+                    )
+                    return None
+                time.sleep(0.1)
+        return None
+
     def run(self, duration: float | None = None) -> int:
         """Start, wait for Ctrl-C / SIGTERM / `duration` / a required node's exit, stop all.
 
@@ -181,8 +210,11 @@ class Runner:
         died = None
         try:
             self.start()
-            deadline = None if duration is None else time.monotonic() + duration
-            while not stop_requested.is_set():
+            deadline = None
+            if duration is not None:
+                died = self.wait_until_up(stop_requested)
+                deadline = time.monotonic() + duration
+            while not stop_requested.is_set() and died is None:
                 died = self.poll()
                 if died or (deadline is not None and time.monotonic() >= deadline):
                     break
@@ -218,7 +250,12 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", choices=sorted(SCENARIOS))
     parser.add_argument("--namespace", default="/microbot")
-    parser.add_argument("--duration", type=float, default=None, help="s, then stop everything")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="s to run once every node is up, then stop everything",
+    )
     parser.add_argument(
         "--set",
         dest="overrides",
