@@ -60,10 +60,10 @@ except BaseException:
 """
 
 
-def late_runner(*code_args: str) -> Runner:
+def late_runner(*code_args: str, required: bool = True) -> Runner:
     runner = Runner("sim", namespace="/navhd_test_late", out=io.StringIO())
     proc = subprocess.Popen([sys.executable, "-c", LATE_NODE, *code_args], start_new_session=True)
-    spec = NodeSpec("test", "late", "late_node")
+    spec = NodeSpec("test", "late", "late_node", required=required)
     runner.nodes.append(Running(spec, proc, threading.Thread(target=lambda: None)))
     return runner
 
@@ -89,6 +89,18 @@ def test_wait_until_up_returns_a_required_node_that_died_first():
         runner.nodes[0].pump.start()
         runner.stop()
     assert died is runner.nodes[0] and died.returncode == 1
+
+
+def test_wait_until_up_does_not_wait_for_an_optional_node_that_exited():
+    runner = late_runner("not-a-number", required=False)
+    t0 = time.monotonic()
+    try:
+        assert runner.wait_until_up(threading.Event()) is None
+    finally:
+        runner.nodes[0].pump.start()
+        runner.stop()
+    assert time.monotonic() - t0 < 30.0  # READY_TIMEOUT_S is 60
+    assert "all 0 nodes up after" in runner.out.getvalue()
 
 
 def test_ctrl_c_stops_every_node(untrained_checkpoint):

@@ -178,12 +178,17 @@ class Runner:
         from navhd_bringup.graph_watch import GraphWatch, join_name
 
         t0 = time.monotonic()
-        wanted = {join_name(self.namespace, n.spec.name) for n in self.nodes}
         with GraphWatch(self.env) as graph:
             while not stop_requested.is_set():
                 died = self.poll()
                 if died is not None:
                     return died
+                # an optional node that already exited will never join: not waited for
+                wanted = {
+                    join_name(self.namespace, n.spec.name)
+                    for n in self.nodes
+                    if n.returncode is None
+                }
                 missing = wanted - graph.present()
                 waited = time.monotonic() - t0
                 if not missing:
