@@ -43,6 +43,21 @@ def bags(tmp_path_factory):
     return out
 
 
+def key(obs: np.ndarray) -> tuple:
+    """A frame's identity across topics: the sim's normalized float32 state and the reader's
+    metres / max_range agree to far better than 1e-4."""
+    return tuple(np.round(obs.astype(np.float64), 4))
+
+
+def episode_starts(bag) -> set[tuple]:
+    """The first frame of every episode after the first: the state after a done Transition."""
+    from navhd.bags import read_transitions
+
+    data = read_transitions(bag)
+    done = np.flatnonzero(data.terminated | data.truncated)
+    return {key(data.obs[i + 1]) for i in done if i + 1 < len(data.obs)}
+
+
 def test_labels_are_the_demonstrators_choices(bags):
     from navhd_sim.demonstrator import ScriptedDemonstrator
 
@@ -55,11 +70,19 @@ def test_labels_are_the_demonstrators_choices(bags):
     # 25 frames at 5x); every answered frame was labeled with its own answer (same stamp).
     assert stats["dropped_unlabeled"] <= 60, stats
     assert stats["dropped_nan"] == stats["dropped_invalid"] == 0
-    # Replay the same rules on the recorded frames; the turn hysteresis restarts at episode
-    # ends the replay cannot see, so a few choices may differ.
+    # Replay the same rules on the recorded frames, restarting the turn hysteresis where the
+    # node did: at each episode's first frame, known from the bag's Transitions (the 6 s run may
+    # end none). Measured: every choice replayed, in 5 runs. A few may still differ: frames the
+    # recorder missed, and an episode end reaching the node after the next frame (two topics,
+    # no order between them).
     demo = ScriptedDemonstrator(stats["layout"])
-    replayed = np.array([demo.act(o, normalized=True) for o in obs])
-    assert (replayed == labels).mean() >= 0.9
+    starts = episode_starts(bags / "mcap")
+    replayed = []
+    for o in obs:
+        if key(o) in starts:
+            demo.reset()
+        replayed.append(demo.act(o, normalized=True))
+    assert (np.array(replayed) == labels).mean() >= 0.9
     assert len(set(labels.tolist())) >= 2  # it turned as well as drove on
 
 
