@@ -15,7 +15,9 @@ import pytest
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 TOPICS = ["range_array", "range/*", "action", "sensor_layout", "transition"]
-RUN_S = 6.0
+# The run's length in answered frames, not seconds: the sim's 40 ms timer slips on a busy
+# machine, and a timed run then recorded as few as ~100 frames.
+RUN_ACTIONS = 160
 
 
 @pytest.fixture(scope="module")
@@ -31,12 +33,16 @@ def bags(tmp_path_factory):
                  for s in ("mcap", "sqlite3")]
     with nodes(*recorders) as recs, listener() as lst:
         lst.subscribe(Action, ri.ACTION, ri.COMMAND_QOS)
-        with nodes(("navhd_sim", "sim_node", {"time_scale": 5.0, "seed": 3}),
-                   ("navhd", "demonstrator_node", {})) as drivers:
-            lst.wait_for(lambda: len(lst.messages(ri.ACTION)) > 5, 60,
-                         "the demonstrator's actions", drivers + recs)
-            time.sleep(RUN_S)
-            assert all(p.alive() for p in drivers + recs)
+        # The demonstrator first: a sim started beside it streams frames nobody answers for as
+        # long as the demonstrator's imports take (seconds on a cold fresh clone).
+        with nodes(("navhd", "demonstrator_node", {})) as demo:
+            lst.wait_for(lambda: "waiting for" in demo[0].output, 60, "the demonstrator",
+                         demo + recs)
+            with nodes(("navhd_sim", "sim_node", {"time_scale": 5.0, "seed": 3})) as sim:
+                drivers = demo + sim
+                lst.wait_for(lambda: len(lst.messages(ri.ACTION)) >= RUN_ACTIONS, 120,
+                             f"{RUN_ACTIONS} of the demonstrator's actions", drivers + recs)
+                assert all(p.alive() for p in drivers + recs)
         time.sleep(0.5)  # the last messages reach the recorders before they close
     for r in recs:
         assert r.proc.returncode == 0 and "closed" in r.output, r.output
@@ -66,12 +72,12 @@ def test_labels_are_the_demonstrators_choices(bags):
     obs, labels, stats = read_imitation(bags / "mcap")
     assert stats["range_source"] == "array" and stats["clock"] == "header"
     assert stats["frames"] >= 100, stats
-    # Unlabeled: the frames the sim sent while the demonstrator was still starting (about 1 s,
-    # 25 frames at 5x); every answered frame was labeled with its own answer (same stamp).
-    assert stats["dropped_unlabeled"] <= 60, stats
+    # Unlabeled: frames sent before the sim's layout reached the demonstrator (0-6 measured, the
+    # demonstrator being up first); every answered frame was labeled with its own answer.
+    assert stats["dropped_unlabeled"] <= 30, stats
     assert stats["dropped_nan"] == stats["dropped_invalid"] == 0
     # Replay the same rules on the recorded frames, restarting the turn hysteresis where the
-    # node did: at each episode's first frame, known from the bag's Transitions (the 6 s run may
+    # node did: at each episode's first frame, known from the bag's Transitions (the run may
     # end none). Measured: every choice replayed, in 5 runs. A few may still differ: frames the
     # recorder missed, and an episode end reaching the node after the next frame (two topics,
     # no order between them).
@@ -97,11 +103,16 @@ def test_per_sensor_topics_give_the_same_frames(bags):
 
     # The order is the bag's SensorLayout's (not the topics' names): the sim's default layout.
     assert stats["sensor_order"] == list(default_layout().frame_ids)
-    assert abs(len(sensor_obs) - len(obs)) <= 5, (len(sensor_obs), len(obs), stats)
-    rows = {tuple(np.round(o, 5)): a for o, a in zip(obs, labels, strict=True)}
+    rows = {tuple(np.round(o, 5)): (i, a) for i, (o, a) in enumerate(zip(obs, labels,
+                                                                         strict=True))}
     found = [rows.get(tuple(np.round(o, 5))) for o in sensor_obs]
     assert sum(f is not None for f in found) >= len(sensor_obs) - 5
-    assert all(f == a for f, a in zip(found, sensor_labels, strict=True) if f is not None)
+    assert all(f[1] == a for f, a in zip(found, sensor_labels, strict=True) if f is not None)
+    # The recorder finds `range/*` by polling the graph (every 0.2 s here), so it may start a few
+    # frames after range_array; from the first frame both hold, they hold the same run.
+    first = min(f[0] for f in found if f is not None)
+    assert first <= 15, first
+    assert abs(len(sensor_obs) - (len(obs) - first)) <= 5, (len(sensor_obs), len(obs), first)
 
 
 def test_sqlite3_bag_holds_the_same_run(bags):
