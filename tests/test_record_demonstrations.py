@@ -64,6 +64,25 @@ def episode_starts(bag) -> set[tuple]:
     return {key(data.obs[i + 1]) for i in done if i + 1 < len(data.obs)}
 
 
+def unanswered_frames(bag_path) -> tuple[int, int]:
+    """RangeArray frames with no Action of the same stamp: before the first answer, and after."""
+    from navhd_sim import ros_interface as ri
+    from rosgraph import NAMESPACE
+
+    from navhd.bags import open_bag
+    from navhd.bags.storage import iter_decoded
+
+    bag = open_bag(bag_path)
+
+    def stamps(topic: str) -> list[tuple[int, int]]:
+        return [(m.header.stamp.sec, m.header.stamp.nanosec)
+                for _t, m in iter_decoded(bag, f"{NAMESPACE}/{topic}") if m is not None]
+
+    frames, answered = stamps(ri.RANGE_ARRAY), set(stamps(ri.ACTION))
+    first = next(i for i, f in enumerate(frames) if f in answered)
+    return first, sum(f not in answered for f in frames[first:])
+
+
 def test_labels_are_the_demonstrators_choices(bags):
     from navhd_sim.demonstrator import ScriptedDemonstrator
 
@@ -72,9 +91,11 @@ def test_labels_are_the_demonstrators_choices(bags):
     obs, labels, stats = read_imitation(bags / "mcap")
     assert stats["range_source"] == "array" and stats["clock"] == "header"
     assert stats["frames"] >= 100, stats
-    # Unlabeled: frames sent before the sim's layout reached the demonstrator (0-6 measured, the
-    # demonstrator being up first); every answered frame was labeled with its own answer.
-    assert stats["dropped_unlabeled"] <= 30, stats
+    # Unlabeled: the frames sent before DDS matched the new sim with the demonstrator (0-6 on a
+    # warm machine, 46 in one fresh-clone run: ~2 s); from its first answer on, it answers all.
+    startup, missed = unanswered_frames(bags / "mcap")
+    assert startup <= 100 and missed <= 3, (startup, missed)
+    assert stats["dropped_unlabeled"] <= startup + missed, stats
     assert stats["dropped_nan"] == stats["dropped_invalid"] == 0
     # Replay the same rules on the recorded frames, restarting the turn hysteresis where the
     # node did: at each episode's first frame, known from the bag's Transitions (the run may
