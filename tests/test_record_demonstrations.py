@@ -50,8 +50,8 @@ def bags(tmp_path_factory):
 
 
 def key(obs: np.ndarray) -> tuple:
-    """A frame's identity across topics: the sim's normalized float32 state and the reader's
-    metres / max_range agree to far better than 1e-4."""
+    """A frame's identity across topics and bags: the sim's normalized float32 state and the
+    reader's metres / max_range agree to far better than 1e-4."""
     return tuple(np.round(obs.astype(np.float64), 4))
 
 
@@ -124,9 +124,8 @@ def test_per_sensor_topics_give_the_same_frames(bags):
 
     # The order is the bag's SensorLayout's (not the topics' names): the sim's default layout.
     assert stats["sensor_order"] == list(default_layout().frame_ids)
-    rows = {tuple(np.round(o, 5)): (i, a) for i, (o, a) in enumerate(zip(obs, labels,
-                                                                         strict=True))}
-    found = [rows.get(tuple(np.round(o, 5))) for o in sensor_obs]
+    rows = {key(o): (i, a) for i, (o, a) in enumerate(zip(obs, labels, strict=True))}
+    found = [rows.get(key(o)) for o in sensor_obs]
     assert sum(f is not None for f in found) >= len(sensor_obs) - 5
     assert all(f[1] == a for f, a in zip(found, sensor_labels, strict=True) if f is not None)
     # The recorder finds `range/*` by polling the graph (every 0.2 s here), so it may start a few
@@ -142,8 +141,7 @@ def test_sqlite3_bag_holds_the_same_run(bags):
     pairs = {}
     for storage in ("mcap", "sqlite3"):
         obs, labels, _stats = read_imitation(bags / storage)
-        pairs[storage] = {(tuple(np.round(o, 5)), int(a)) for o, a in zip(obs, labels,
-                                                                          strict=True)}
+        pairs[storage] = {(key(o), int(a)) for o, a in zip(obs, labels, strict=True)}
     # The two recorders match the sim's best-effort range_array a moment apart at start-up
     # (DDS discovery on a busy machine); from then on they hold the same frames and labels.
     common = pairs["mcap"] & pairs["sqlite3"]
