@@ -24,7 +24,7 @@ test: setup
 	@bash scripts/test.sh
 
 demo: setup
-	$(PY) -m navhd demo
+	$(PY) -m navhd_bringup demo
 
 bench: setup
 	@bash scripts/bench.sh

@@ -137,9 +137,9 @@ def bench_link(image: Path) -> dict:
 def bench_ros(image: Path) -> dict:
     import threading
 
-    from navhd_sim import ros_interface as ri
     from rosgraph import NodeProcess, listener
 
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, RangeArray
 
     with Qemu(image) as q:
@@ -192,13 +192,14 @@ def bench_ros(image: Path) -> dict:
 
 def bench_upload(image: Path) -> dict:
     import torch
-    from navhd_sim.layout import default_layout
+    from navhd_sim.rollouts import simulated_ranges
 
     from navhd.bridge import BridgeLink, LinkConfig
     from navhd.bridge.chunking import chunk_blob
     from navhd.bridge.link import BITS_PER_BYTE
     from navhd.checkpoint import save_checkpoint
     from navhd.export.exporter import export_checkpoint
+    from navhd.layout import default_layout
     from navhd.models import build
     from navhd.wire import ModelChunk, encode_frame
 
@@ -211,7 +212,8 @@ def bench_upload(image: Path) -> dict:
             ckpt, model_name="navhd", hyper=model.hyper, layout=default_layout(), model=model
         )
         blob = Path(
-            export_checkpoint(ckpt, Path(tmp), version=2, observations=200).blob
+            export_checkpoint(ckpt, Path(tmp), version=2, frames=simulated_ranges,
+                              observations=200).blob
         ).read_bytes()
     wire_bytes = sum(len(encode_frame(ModelChunk.TYPE_ID, 0, c)) for c in chunk_blob(2, blob))
     out = {

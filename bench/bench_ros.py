@@ -56,9 +56,9 @@ def wakeup_latency(period_s: float = 0.02, samples: int = 500) -> dict:
 
 def make_checkpoint(folder: Path) -> Path:
     import torch
-    from navhd_sim.layout import default_layout
 
     from navhd.checkpoint import save_checkpoint
+    from navhd.layout import default_layout
     from navhd.models import build
 
     torch.manual_seed(0)
@@ -73,9 +73,9 @@ def make_checkpoint(folder: Path) -> Path:
 def relay() -> None:
     """The peer: answers each RangeArray with an Action stamped like it, doing nothing else."""
     import rclpy
-    from navhd_sim import ros_interface as ri
     from rclpy.node import Node
 
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, RangeArray
 
     rclpy.init()
@@ -99,9 +99,9 @@ def relay() -> None:
 def receiver(out_path: str) -> None:
     """Timestamps every answering Action; writes (sent, latency) ns rows when told to stop."""
     import rclpy
-    from navhd_sim import ros_interface as ri
     from rclpy.node import Node
 
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action
 
     rclpy.init()
@@ -134,8 +134,7 @@ class Probe:
         self.receiver = subprocess.Popen([sys.executable, __file__, "--receiver", self.out])
 
     def attach(self, node) -> None:
-        from navhd_sim import ros_interface as ri
-
+        from navhd.ros import interface as ri
         from navhd_msgs.msg import RangeArray
 
         self.pub = node.create_publisher(RangeArray, ri.RANGE_ARRAY, ri.SENSOR_QOS)

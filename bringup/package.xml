@@ -3,7 +3,7 @@
 <package format="3">
   <name>navhd_bringup</name>
   <version>0.1.0</version>
-  <description>Launch files, parameters and a process runner for the NavHD stack.</description>
+  <description>The top of the NavHD stack: scenario parameters, launch files, the process runner and the `navhd` command line (train, eval, render, export, record, demo), which joins the learners to the simulator.</description>
   <maintainer email="navhd@example.org">NavHD developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,6 +13,9 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>navhd_sim</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

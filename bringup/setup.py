@@ -25,6 +25,7 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
+            "navhd = navhd_bringup.cli:main",
             "bringup = navhd_bringup.runner:main",
         ],
     },

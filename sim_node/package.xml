@@ -13,6 +13,7 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>navhd_msgs</exec_depend>
+  <exec_depend>navhd</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-pymunk</exec_depend>
   <exec_depend>python3-gymnasium</exec_depend>

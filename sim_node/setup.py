@@ -15,13 +15,12 @@ setup(
     zip_safe=False,
     maintainer="NavHD developers",
     maintainer_email="navhd@example.org",
-    description="Differential-drive micro:bot simulator with ultrasound sensors and chasing obstacles.",
+    description="Differential-drive micro:bot simulator: ultrasound sensors, chasing obstacles.",
     license="Apache-2.0",
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "sim_node = navhd_sim.sim_node:main",
-            "navhd_sim_render = navhd_sim.render:main",
         ],
     },
 )

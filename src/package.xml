@@ -3,7 +3,7 @@
 <package format="3">
   <name>navhd</name>
   <version>0.1.0</version>
-  <description>NavHD: hyperdimensional-computing navigation policies, their learners, and the policy, learner and zenoh bridge nodes.</description>
+  <description>NavHD: the ROS-free core (sensor layout, action set, models, checkpoints, wire codec, export, bag datasets, learners), its ROS plumbing, and the robot-side nodes (policy, learner, bridge, teleop, demonstrator, recorder). Depends on neither the simulator nor the bring-up.</description>
   <maintainer email="navhd@example.org">NavHD developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -12,7 +12,6 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>navhd_msgs</exec_depend>
-  <exec_depend>navhd_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

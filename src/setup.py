@@ -21,13 +21,12 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "navhd = navhd.cli:main",
-            "policy_node = navhd.policy_node:main",
-            "learner_node = navhd.learner_node:main",
-            "bridge_node = navhd.bridge_node:main",
-            "teleop_node = navhd.teleop_node:main",
-            "demonstrator_node = navhd.demonstrator_node:main",
-            "recorder_node = navhd.recorder_node:main",
+            "policy_node = navhd.nodes.policy_node:main",
+            "learner_node = navhd.nodes.learner_node:main",
+            "bridge_node = navhd.nodes.bridge_node:main",
+            "teleop_node = navhd.nodes.teleop_node:main",
+            "demonstrator_node = navhd.nodes.demonstrator_node:main",
+            "recorder_node = navhd.nodes.recorder_node:main",
         ],
     },
 )

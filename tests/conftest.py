@@ -28,9 +28,9 @@ import pytest  # noqa: E402
 def untrained_checkpoint(tmp_path_factory) -> Path:
     """A NavHD checkpoint (seeded init, default 8-sonar layout): enough to exercise the nodes."""
     import torch
-    from navhd_sim.layout import default_layout
 
     from navhd.checkpoint import save_checkpoint
+    from navhd.layout import default_layout
     from navhd.models import build
 
     torch.manual_seed(0)

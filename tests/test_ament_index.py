@@ -39,7 +39,7 @@ def test_navhd_msgs_is_in_the_index():
 
 def test_navhd_cli_runs_from_its_ros2_run_path():
     out = subprocess.run(
-        [str(ros2_run_path("navhd", "navhd")), "--help"],
+        [str(ros2_run_path("navhd_bringup", "navhd")), "--help"],
         capture_output=True,
         text=True,
         timeout=60,

@@ -62,12 +62,12 @@ class SonarLoop:
 
 
 def test_mirror_mode_publishes_the_robots_frames_and_fails_safe(untrained_checkpoint, tmp_path):
-    from navhd_sim import ros_interface as ri
-    from navhd_sim.layout import default_layout, save_layout
     from rosgraph import listener, nodes
     from sensor_msgs.msg import Range
     from test_bridge_peer import FakeFirmware, PtyPort
 
+    from navhd.layout import default_layout, save_layout
+    from navhd.ros import interface as ri
     from navhd.wire import Action as WireAction
     from navhd.wire import cobs_encode
     from navhd_msgs.msg import (

@@ -67,9 +67,12 @@ def firmware_image() -> Path:
 
 def export_blob(checkpoint: Path, out: Path, version: int) -> bytes:
     """A FORMAT_FIXED_POINT blob the way `navhd export` makes it."""
+    from navhd_sim.rollouts import simulated_ranges
+
     from navhd.export.exporter import export_checkpoint
 
-    report = export_checkpoint(checkpoint, out, version=version, observations=200)
+    report = export_checkpoint(checkpoint, out, version=version, frames=simulated_ranges,
+                               observations=200)
     return Path(report.blob).read_bytes()
 
 
@@ -106,10 +109,10 @@ def test_sim_drives_the_qemu_firmware_through_the_bridge(
     firmware_image, untrained_checkpoint, tmp_path
 ):
     from fw_support import free_port, shipped_blob
-    from navhd_sim import ros_interface as ri
     from rosgraph import listener, nodes
 
     from navhd.export.fixed_point import decide, from_blob
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, Hello, ModelUpdate, RangeArray, Telemetry, Transition
 
     uart, zport = free_port(), free_port()

@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 def bringup(*args: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "navhd", "bringup", *args, "--namespace", "/navhd_test_bringup"],
+        [sys.executable, "-m", "navhd_bringup", "bringup", *args, "--namespace", "/navhd_test_bringup"],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

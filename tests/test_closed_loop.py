@@ -16,9 +16,9 @@ STEPS = 800  # sim steps (160 sim seconds) per policy: random collides ~10 times
 
 def run_loop(policy_params: dict, seed: int) -> tuple[list, list]:
     from nav_msgs.msg import Odometry
-    from navhd_sim import ros_interface as ri
     from rosgraph import listener, nodes
 
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Transition
 
     sim = ("navhd_sim", "sim_node", {"time_scale": 10.0, "seed": seed, "per_sensor_topics": False})

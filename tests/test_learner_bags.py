@@ -16,7 +16,8 @@ PLUGINS = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 def drive_demonstrator(steps: int, seed: int = 0):
     """(obs, ranges_m, action, reward, next_obs, terminated, truncated) rows from the sim."""
     from navhd_sim import MicrobotEnv
-    from navhd_sim.demonstrator import ScriptedDemonstrator
+
+    from navhd.demonstrator import ScriptedDemonstrator
 
     env = MicrobotEnv()
     demo = ScriptedDemonstrator(env.layout)
@@ -133,9 +134,9 @@ def demonstration_bag(path, storage, layout, rows):
 
 
 def model_updates_from(params: dict, timeout: float):
-    from navhd_sim import ros_interface as ri
     from rosgraph import listener, nodes
 
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import ModelUpdate
 
     with listener() as lst:

@@ -8,10 +8,10 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def test_live_transitions_become_a_model_the_policy_runs(untrained_checkpoint, tmp_path):
-    from navhd_sim import ros_interface as ri
     from rosgraph import listener, nodes
 
     from navhd.checkpoint import load_checkpoint
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, ModelUpdate, Transition
 
     out = tmp_path / "learner"

@@ -12,9 +12,9 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 @pytest.fixture
 def policy(untrained_checkpoint):
-    from navhd_sim import ros_interface as ri
     from rosgraph import listener, nodes
 
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, ModelUpdate, RangeArray
 
     params = {"model": str(untrained_checkpoint), "timeout": 0.5, "max_unknown": 2}
@@ -142,11 +142,11 @@ def test_per_sensor_range_topics_are_synchronized_into_frames(untrained_checkpoi
     """Robots that publish one sensor_msgs/Range per sonar: a complete set makes one frame."""
     import time
 
-    from navhd_sim import ros_interface as ri
-    from navhd_sim.layout import default_layout
     from rosgraph import listener, nodes
     from sensor_msgs.msg import Range
 
+    from navhd.layout import default_layout
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action
 
     layout = default_layout()

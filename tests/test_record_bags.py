@@ -32,11 +32,11 @@ def frame_ranges(k: int) -> list[float]:
 
 
 def test_recorder_nodes_record_what_was_published(tmp_path):
-    from navhd_sim import ros_interface as ri
-    from navhd_sim.layout import default_layout
     from rosgraph import NAMESPACE, NodeProcess, listener
 
     from navhd.bags import read_imitation
+    from navhd.layout import default_layout
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, RangeArray
 
     layout = default_layout()
@@ -114,10 +114,10 @@ def test_a_killed_recorder_node_keeps_what_it_flushed(tmp_path, storage):
     import os
     import signal
 
-    from navhd_sim import ros_interface as ri
     from rosgraph import NAMESPACE, NodeProcess, listener
 
     from navhd.bags import open_bag
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action
 
     with listener() as lst:

@@ -22,9 +22,9 @@ RUN_ACTIONS = 160
 
 @pytest.fixture(scope="module")
 def bags(tmp_path_factory):
-    from navhd_sim import ros_interface as ri
     from rosgraph import listener, nodes
 
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action
 
     out = tmp_path_factory.mktemp("demo_bags")
@@ -66,11 +66,11 @@ def episode_starts(bag) -> set[tuple]:
 
 def unanswered_frames(bag_path) -> tuple[int, int]:
     """RangeArray frames with no Action of the same stamp: before the first answer, and after."""
-    from navhd_sim import ros_interface as ri
     from rosgraph import NAMESPACE
 
     from navhd.bags import open_bag
     from navhd.bags.storage import iter_decoded
+    from navhd.ros import interface as ri
 
     bag = open_bag(bag_path)
 
@@ -84,9 +84,8 @@ def unanswered_frames(bag_path) -> tuple[int, int]:
 
 
 def test_labels_are_the_demonstrators_choices(bags):
-    from navhd_sim.demonstrator import ScriptedDemonstrator
-
     from navhd.bags import read_imitation
+    from navhd.demonstrator import ScriptedDemonstrator
 
     obs, labels, stats = read_imitation(bags / "mcap")
     assert stats["range_source"] == "array" and stats["clock"] == "header"
@@ -120,7 +119,7 @@ def test_per_sensor_topics_give_the_same_frames(bags):
     sensor_obs, sensor_labels, stats = read_imitation(bags / "mcap",
                                                       range_topic="/navhd_test/range")
     assert stats["range_source"] == "sensors" and stats["clock"] == "header"
-    from navhd_sim.layout import default_layout
+    from navhd.layout import default_layout
 
     # The order is the bag's SensorLayout's (not the topics' names): the sim's default layout.
     assert stats["sensor_order"] == list(default_layout().frame_ids)
@@ -158,11 +157,11 @@ def test_sqlite3_bag_holds_the_same_run(bags):
 
 def test_demonstrator_node_answers_each_fitting_frame_and_skips_the_rest():
     """Frames from this test: answers equal the in-process rules; misfits are skipped, logged."""
-    from navhd_sim import ros_interface as ri
-    from navhd_sim.demonstrator import ScriptedDemonstrator
-    from navhd_sim.layout import default_layout
     from rosgraph import listener, nodes
 
+    from navhd.demonstrator import ScriptedDemonstrator
+    from navhd.layout import default_layout
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, RangeArray, SensorInfo, SensorLayout
 
     layout = default_layout()

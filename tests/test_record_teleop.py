@@ -16,7 +16,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def test_parse_keys_knows_letters_arrows_and_quit():
-    from navhd.teleop_node import QUIT, parse_keys
+    from navhd.nodes.teleop_node import QUIT, parse_keys
     from navhd_msgs.msg import Action
 
     assert parse_keys("wad s") == [Action.FORWARD, Action.FORWARD_LEFT, Action.FORWARD_RIGHT,
@@ -37,9 +37,9 @@ def test_refuses_without_a_terminal():
 
 
 def test_keys_drive_and_the_terminal_comes_back():
-    from navhd_sim import ros_interface as ri
     from rosgraph import listener, node_command
 
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action
 
     master, slave = os.openpty()
@@ -99,14 +99,14 @@ def test_keys_drive_and_the_terminal_comes_back():
 
 
 def test_navhd_record_teleop_drives_the_sim_and_records_it(tmp_path):
-    """`navhd record --source teleop`: sim + recorder in the background, teleop on this terminal."""
+    """`navhd record --source teleop`: sim + recorder in the background, teleop on this tty."""
     import sys
 
     from navhd.bags import read_imitation
 
     bag = tmp_path / "teleop_bag"
     master, slave = os.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "navhd", "record", "--source", "teleop",
+    proc = subprocess.Popen([sys.executable, "-m", "navhd_bringup", "record", "--source", "teleop",
                              "--out", str(bag), "--namespace", "/navhd_test_teleop"],
                             stdin=slave, stdout=slave, stderr=slave, start_new_session=True)
     output = bytearray()

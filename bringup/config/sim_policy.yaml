@@ -6,7 +6,7 @@
     seed: 0
     time_scale: 1.0         # 1 = real time (5 Hz sensor rate); larger runs faster
     per_sensor_topics: true # also publish each sonar as sensor_msgs/Range on range/<frame_id>
-    layout_file: ""         # YAML sensor layout (navhd_sim.layout.save_layout); "" = default eight
+    layout_file: ""         # YAML sensor layout (navhd.layout.save_layout); "" = default eight
     action_timeout: 1.0     # s without an Action or cmd_vel before the simulated robot stops
 /**/policy_node:
   ros__parameters:

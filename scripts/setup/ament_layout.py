@@ -37,7 +37,12 @@ def lay_out(prefix: Path, repo: Path) -> list[Path]:
                 target.symlink_to(source)
         lib = prefix / "lib" / pkg
         lib.mkdir(parents=True, exist_ok=True)
-        for ep in distribution(pkg).entry_points.select(group="console_scripts"):
+        scripts = distribution(pkg).entry_points.select(group="console_scripts")
+        declared = {ep.name for ep in scripts}
+        for old in lib.iterdir():  # an executable the package no longer declares
+            if old.is_symlink() and old.name not in declared:
+                old.unlink()
+        for ep in scripts:
             script = prefix / "bin" / ep.name
             if not script.exists():
                 raise SystemExit(f"{pkg}: console script {script} is missing; reinstall {folder}/")

@@ -11,8 +11,9 @@ demonstrator, render.
 
 from gymnasium.envs.registration import register, registry
 
+from navhd.layout import SensorLayout, SensorSpec, default_layout, normalize, ring_layout
+
 from .env import ACTION_NAMES, FORWARD, FORWARD_LEFT, FORWARD_RIGHT, STOP, MicrobotEnv
-from .layout import SensorLayout, SensorSpec, default_layout, normalize, ring_layout
 from .profiles import PROFILES, SimConfig, get_profile
 from .vector_env import VectorMicrobotEnv
 

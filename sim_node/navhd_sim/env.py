@@ -9,12 +9,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .layout import SensorLayout, default_layout
+# The action set is the robot's (navhd_msgs/msg/Action.msg), re-exported for env users.
+from navhd.actions import ACTION_NAMES, FORWARD, FORWARD_LEFT, FORWARD_RIGHT, STOP  # noqa: F401
+from navhd.layout import SensorLayout, default_layout
 from .profiles import SimConfig, get_profile
 from .world import Worlds
 
-STOP, FORWARD, FORWARD_LEFT, FORWARD_RIGHT = 0, 1, 2, 3  # navhd_msgs/msg/Action.msg
-ACTION_NAMES = ("STOP", "FORWARD", "FORWARD_LEFT", "FORWARD_RIGHT")
 
 
 class MicrobotEnv(gym.Env):

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from .layout import SensorLayout
+from navhd.layout import SensorLayout
 
 TWO_PI = 2.0 * math.pi
 # Outward normals of the arena walls, in order: x = W (east), y = H (north), x = 0, y = 0.

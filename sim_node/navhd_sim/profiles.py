@@ -1,6 +1,7 @@
 """Named parameter sets of the simulated world: `nominal` (clean) and `field` (the zero-shot test).
 
-The robot (chosen, not measured on a real kit; change it here):
+The robot (chosen, not measured on a real kit; its values live in `navhd.robot`, which the robot
+side shares):
 - SparkFun micro:bot kit = micro:bit v2 + moto:bit carrier on the Shadow Chassis with two 65 mm
   wheels on 140 rpm (at 4.5 V) hobby gear motors. Footprint taken as a 0.165 m x 0.15 m rectangle
   (length along x, width across the wheels); wheel base (track between the wheels' contact lines)
@@ -25,6 +26,8 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+
+from navhd import robot
 
 PHYSICS_BACKENDS = ("pymunk", "kinematic")
 
@@ -52,20 +55,15 @@ class SimConfig:
     """m, least free gap between pillars and from pillars to walls (the robot must fit)."""
 
     # --- robot
-    robot_length: float = 0.165
+    robot_length: float = robot.ROBOT_LENGTH
     """m, footprint along x."""
-    robot_width: float = 0.15
+    robot_width: float = robot.ROBOT_WIDTH
     """m, footprint along y (wheels included)."""
-    wheel_base: float = 0.13
+    wheel_base: float = robot.WHEEL_BASE
     """m, distance between the wheels' contact lines."""
-    max_wheel_speed: float = 0.45
+    max_wheel_speed: float = robot.MAX_WHEEL_SPEED
     """m/s, commands are clipped to +-this."""
-    action_wheels: tuple[tuple[float, float], ...] = (
-        (0.0, 0.0),
-        (0.2, 0.2),
-        (0.06, 0.2),
-        (0.2, 0.06),
-    )
+    action_wheels: tuple[tuple[float, float], ...] = robot.ACTION_WHEELS
     """(v_left, v_right) m/s of STOP, FORWARD, FORWARD_LEFT, FORWARD_RIGHT."""
     robot_mass: float = 0.45
     """kg (pymunk backend)."""

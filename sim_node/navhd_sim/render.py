@@ -1,23 +1,21 @@
-"""Pictures of the simulator: env frames (rgb_array), episode GIFs, trajectory PNGs, and a CLI.
+"""Pictures of the simulator: env frames (rgb_array) and trajectory PNGs.
 
-    navhd_sim_render --policy demonstrator --seed 3 --out out/sim/demo
-    (writes out/sim/demo.gif and out/sim/demo.png and prints a JSON summary)
-
-PIL draws the frames, matplotlib the trajectory; both are imported only when used.
+Drawing only: this module reads an env's state but never builds or steps one (`episodes.py`
+runs an episode and calls it), so env.py can import it for `render()` without a cycle. PIL
+draws the frames, matplotlib the trajectory; both are imported only when used. The command
+line is `navhd render`.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from .layout import SensorLayout
+from navhd.layout import SensorLayout
+
 from .profiles import SimConfig
 
 FRAME_PX = 400
@@ -164,123 +162,3 @@ def draw_trajectory(
     fig.savefig(out, dpi=100, bbox_inches="tight")
     plt.close(fig)
     return out
-
-
-def make_policy(name: str, env) -> Callable[[np.ndarray], int]:
-    """'random' (seeded from the env) or 'demonstrator'."""
-    if name == "random":
-        rng = np.random.default_rng(0)
-        return lambda obs: int(rng.integers(0, 4))
-    if name == "demonstrator":
-        from .demonstrator import ScriptedDemonstrator
-
-        demo = ScriptedDemonstrator(env.layout)
-        return lambda obs: demo.act(obs, normalized=True)
-    raise ValueError(f"unknown policy {name!r}; choose 'random' or 'demonstrator'")
-
-
-def render_episode(
-    policy: Callable[[np.ndarray], int] | str,
-    out_gif: str | Path | None,
-    out_png: str | Path | None,
-    seed: int = 0,
-    profile: str | SimConfig = "nominal",
-    max_steps: int = 500,
-    layout: SensorLayout | None = None,
-    frame_every: int = 1,
-    **overrides: Any,
-) -> dict:
-    """Run one episode of `policy` (obs -> action, or 'random' / 'demonstrator') and draw it.
-
-    Returns a summary: steps, return, distance, collision, out_of_bounds, truncated, the files.
-    """
-    from .env import MicrobotEnv
-
-    if max_steps < 1:
-        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-    env = MicrobotEnv(profile, layout=layout, render_mode="rgb_array", **overrides)
-    if isinstance(policy, str):
-        policy = make_policy(policy, env)
-    obs, info = env.reset(seed=seed)
-    poses, chasers, frames = [info["pose"]], [env.chaser_positions], []
-    if out_gif is not None:
-        frames.append(env.render())
-    total, terminated, truncated = 0.0, False, False
-    for t in range(max_steps):
-        obs, reward, terminated, truncated, info = env.step(int(policy(obs)))
-        total += reward
-        poses.append(info["pose"])
-        chasers.append(env.chaser_positions)
-        if out_gif is not None and (t % frame_every == 0 or terminated or truncated):
-            frames.append(env.render())
-        if terminated or truncated:
-            break
-    summary = {
-        "seed": seed,
-        "profile": env.config.name,
-        "steps": info["steps"],
-        "return": total,
-        "distance_m": info["distance"],
-        "collision": info["collision"],
-        "out_of_bounds": info["out_of_bounds"],
-        "truncated": bool(truncated),
-    }
-    if out_gif is not None:
-        from PIL import Image
-
-        out_gif = Path(out_gif)
-        out_gif.parent.mkdir(parents=True, exist_ok=True)
-        images = [Image.fromarray(f) for f in frames]
-        duration_ms = int(1000 * env.dt * frame_every)
-        images[0].save(out_gif, save_all=True, append_images=images[1:], duration=duration_ms,
-                       loop=0)  # fmt: skip
-        summary["gif"] = str(out_gif)
-        summary["frames"] = len(images)
-    if out_png is not None:
-        title = (f"{env.config.name}, seed {seed}: {summary['steps']} steps, "
-                 f"{summary['distance_m']:.2f} m, return {total:.0f}")  # fmt: skip
-        chaser_path = np.stack(chasers) if env.config.num_chasers else None
-        summary["png"] = str(
-            draw_trajectory(np.array(poses), env.layout, env.config, out_png, chaser_path,
-                            env.obstacles, info["ranges_m"], title)
-        )  # fmt: skip
-    env.close()
-    return summary
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="navhd_sim_render", description="Render one simulator episode to a GIF and a PNG."
-    )
-    parser.add_argument("--policy", choices=("random", "demonstrator"), default="demonstrator")
-    parser.add_argument("--profile", default="nominal", help="profile name (nominal, field)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--max-steps", type=int, default=500)
-    parser.add_argument("--frame-every", type=int, default=1, help="GIF frame every N steps")
-    parser.add_argument("--layout", type=Path, help="sensor layout YAML (default: 8 MB1010s)")
-    parser.add_argument("--out", type=Path, default=Path("out/sim/episode"),
-                        help="output stem: writes STEM.gif and STEM.png")  # fmt: skip
-    parser.add_argument("--no-gif", action="store_true", help="only the PNG")
-    args = parser.parse_args(argv)
-    layout = None
-    if args.layout is not None:
-        from .layout import load_layout
-
-        layout = load_layout(args.layout)
-    out = args.out
-    summary = render_episode(
-        args.policy,
-        None if args.no_gif else out.with_suffix(".gif"),
-        out.with_suffix(".png"),
-        seed=args.seed,
-        profile=args.profile,
-        max_steps=args.max_steps,
-        layout=layout,
-        frame_every=max(1, args.frame_every),
-    )
-    print(json.dumps(summary, indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -26,10 +26,10 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Range
 
+from navhd.layout import load_layout
+from navhd.ros import interface as ri
 from navhd_msgs.msg import Action, RangeArray, SensorLayout, Transition
-from navhd_sim import ros_interface as ri
 from navhd_sim.env import MicrobotEnv
-from navhd_sim.layout import load_layout
 
 
 class SimNode(Node):

@@ -24,7 +24,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .layout import SensorLayout, default_layout
+from navhd.layout import SensorLayout, default_layout
+
 from .profiles import SimConfig, get_profile
 from .world import Worlds
 

@@ -29,7 +29,7 @@ from .geometry import (
     move_along_chord,
     wrap_angle,
 )
-from .layout import SensorLayout
+from navhd.layout import SensorLayout
 from .profiles import SimConfig
 
 WALK, CHASE = 0, 1

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 from navhd_sim import MicrobotEnv
-from navhd_sim.demonstrator import ScriptedDemonstrator
-from navhd_sim.layout import ring_layout
+
+from navhd.demonstrator import ScriptedDemonstrator
+from navhd.layout import ring_layout
 
 
 def mean_steps(env, policy, seeds):

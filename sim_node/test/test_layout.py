@@ -4,7 +4,8 @@ import math
 
 import numpy as np
 import pytest
-from navhd_sim.layout import (
+
+from navhd.layout import (
     MB1010_MAX_RANGE,
     MB1010_MIN_RANGE,
     SensorLayout,

@@ -1,13 +1,13 @@
-"""The episode renderer (GIF + PNG), its CLI, and draw_trajectory."""
-
-import json
+"""The episode renderer (GIF + PNG) and draw_trajectory."""
 
 import numpy as np
 import pytest
 from navhd_sim import get_profile
-from navhd_sim.layout import default_layout
-from navhd_sim.render import draw_trajectory, main, render_episode
+from navhd_sim.episodes import render_episode
+from navhd_sim.render import draw_trajectory
 from PIL import Image
+
+from navhd.layout import default_layout
 
 
 def test_render_episode_writes_a_gif_and_a_png(tmp_path):
@@ -20,14 +20,6 @@ def test_render_episode_writes_a_gif_and_a_png(tmp_path):
         # Not blank: the path, the robot and the cones put many colours in it.
         assert len(np.unique(np.asarray(png.convert("RGB")).reshape(-1, 3), axis=0)) > 20
     assert summary["steps"] <= 15 and "distance_m" in summary
-
-
-def test_cli(tmp_path, capsys):
-    assert main(["--policy", "random", "--max-steps", "5", "--out", str(tmp_path / "r"),
-                 "--no-gif"]) == 0  # fmt: skip
-    summary = json.loads(capsys.readouterr().out)
-    assert (tmp_path / "r.png").exists() and not (tmp_path / "r.gif").exists()
-    assert summary["steps"] <= 5
 
 
 def test_draw_trajectory_rejects_bad_poses(tmp_path):

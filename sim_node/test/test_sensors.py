@@ -12,7 +12,8 @@ import pymunk
 import pytest
 from navhd_sim import MicrobotEnv
 from navhd_sim.geometry import SensorModel
-from navhd_sim.layout import SensorLayout, SensorSpec, default_layout, ring_layout
+
+from navhd.layout import SensorLayout, SensorSpec, default_layout, ring_layout
 
 TOL = 1e-9
 

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 from navhd_sim import MicrobotEnv, VectorMicrobotEnv
-from navhd_sim.layout import ring_layout
+
+from navhd.layout import ring_layout
 
 
 def test_vector_api_shapes_and_spaces():

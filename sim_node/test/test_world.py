@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from navhd_sim import get_profile, scalar
 from navhd_sim.geometry import SensorModel, clearance, integrate_diff_drive
-from navhd_sim.layout import default_layout, ring_layout
+from navhd.layout import default_layout, ring_layout
 from navhd_sim.world import Worlds
 
 

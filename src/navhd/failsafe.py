@@ -17,7 +17,8 @@ import enum
 from dataclasses import dataclass
 
 import numpy as np
-from navhd_sim.layout import SensorLayout, normalize
+
+from navhd.layout import SensorLayout, normalize
 
 
 class Reason(enum.Enum):

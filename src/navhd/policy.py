@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from navhd.checkpoint import Checkpoint, load_checkpoint
-from navhd.learn.data import FrameStacker
+from navhd.frames import FrameStacker
 
 
 class Policy:

@@ -171,7 +171,7 @@ def test_bad_frames_are_dropped_and_counted(tmp_path):
 
 
 def test_range_array_needs_a_layout(tmp_path):
-    from navhd_sim.layout import SensorLayout, SensorSpec
+    from navhd.layout import SensorLayout, SensorSpec
 
     store = typestore("jazzy")
     msgs = [m for m in sim_like_messages(store) if "layout" not in m[0]]
@@ -273,7 +273,7 @@ def test_per_sensor_asof_join_counts_and_labels(tmp_path, storage, distro):
 
 def test_per_sensor_layout_order_and_freshness(tmp_path):
     """A layout fixes the order; a wider freshness keeps the frames the narrow one drops."""
-    from navhd_sim.layout import SensorLayout, SensorSpec
+    from navhd.layout import SensorLayout, SensorSpec
 
     store = typestore("jazzy")
     bag = write_bag(tmp_path / "b", staggered_sensor_messages(store))
@@ -326,14 +326,13 @@ def twist_stamped_msg(store, ns, v, w):
 
 @pytest.mark.parametrize("stamped", [False, True], ids=["Twist", "TwistStamped"])
 def test_cmd_vel_maps_to_the_nearest_primitive(tmp_path, stamped):
-    from navhd_sim.profiles import get_profile
+    from navhd import robot
 
     store = typestore("jazzy")
     msgs = [m for m in staggered_sensor_messages(store) if not m[0].endswith("action")]
-    cfg = get_profile("nominal")
-    b = cfg.wheel_base
+    b = robot.WHEEL_BASE
     for j in range(11):
-        vl, vr = cfg.action_wheels[j % 4]
+        vl, vr = robot.ACTION_WHEELS[j % 4]
         v, w = (vl + vr) / 2 + 0.01, (vr - vl) / b - 0.05  # a little off, as a driver sends
         if stamped:
             msgs.append(("/robot/cmd_vel", "geometry_msgs/msg/TwistStamped", 200 * j * MS + MS,
@@ -417,7 +416,7 @@ def test_transitions_read_back_with_bad_ones_counted(tmp_path, storage):
 
 
 def test_transitions_load_through_the_learners_data_interface(tmp_path):
-    from navhd.learn.data import load_transitions
+    from navhd.learn.files import load_transitions
 
     store = typestore("jazzy")
     msgs = [("/t", "navhd_msgs/msg/Transition", k * MS,

@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 import pytest
-from navhd_sim.layout import default_layout
 
 from navhd.failsafe import FrameGuard, Reason, StaleWatch, TroubleLog
+from navhd.layout import default_layout
 
 LAYOUT = default_layout()
 MAX = LAYOUT.as_arrays()["max_range"]

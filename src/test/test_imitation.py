@@ -7,8 +7,10 @@ import pytest
 import torch
 from toy_env import demonstrator, make_vector
 
-from navhd.learn.data import DataError, ImitationData, collect_demonstrations, load_npz, save_npz
+from navhd.learn.data import DataError, ImitationData
+from navhd.learn.files import load_npz, save_npz
 from navhd.learn.imitation import ImitationConfig, ImitationTrainer, confusion_matrix
+from navhd.learn.rollouts import collect_demonstrations
 from navhd.models import MODELS, build
 
 

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from navhd import robot
 from navhd.bags.join import INCOMPLETE, OK, STALE, asof_labels, join_sensors, twist_to_action
 from navhd.bags.storage import Bag, BagError, BagWarning, expand_paths, iter_decoded, open_bag
 
@@ -60,7 +61,6 @@ def read_imitation(
     layout=None,
     freshness: float = 0.5,
     clock: str = "auto",
-    profile: str = "nominal",
     wheels: np.ndarray | None = None,
     wheel_base: float | None = None,
     on_damage: str = "warn",
@@ -74,17 +74,17 @@ def read_imitation(
             A Range topic's sensor is the last part of its name (`range/<frame_id>`, as
             navhd_msgs/SensorInfo names it), matched against the layout's frame ids.
         action_topic: an Action, Twist or TwistStamped topic; found by type when None.
-        layout: a `navhd_sim.layout.SensorLayout` (or a YAML path) that fixes the sensor order
+        layout: a `navhd.layout.SensorLayout` (or a YAML path) that fixes the sensor order
             and the max ranges; else the bag's SensorLayout message, else (per-sensor bags) the
             Range messages' own limits, in topic-name order.
         freshness: s; the oldest a reading (and the action in force) may be at a frame's time.
         clock: "auto", "header" or "receive" (module docstring).
-        profile: sim profile whose wheel speeds map a cmd_vel to a primitive.
-        wheels, wheel_base: [4, 2] (v_left, v_right) m/s and m, overriding the profile's.
+        wheels, wheel_base: [4, 2] (v_left, v_right) m/s and m of the primitives a cmd_vel is
+            mapped to (nearest); default the micro:bot's (`navhd.robot`).
         on_damage: "warn" (use what is readable, warn with BagWarning) or "raise" (BagError).
 
     Returns:
-        obs float32 [N, d] in [0, 1] (`navhd_sim.layout.normalize`), actions int64 [N], and stats:
+        obs float32 [N, d] in [0, 1] (`navhd.layout.normalize`), actions int64 [N], and stats:
         the counts above summed over the bags, `invalid_reasons` (messages refused, by reason),
         `damage`, `layout` (the SensorLayout used), `sensor_order`, `clock`, `range_source`,
         `distro`, `action_topic`, `range_topics` (one value, or a list when the bags differ),
@@ -106,7 +106,7 @@ def read_imitation(
         _report_damage(bag, on_damage)
         obs, actions, stats = _imitation_from_bag(
             bag, range_topic, action_topic, fixed_layout, int(freshness * 1e9), clock,
-            _primitives(profile, wheels, wheel_base))
+            _primitives(wheels, wheel_base))
         if obs_parts and obs.shape[1] != obs_parts[0].shape[1]:
             raise BagError(f"{path}: frames of {obs.shape[1]} sensors, the bags before had "
                            f"{obs_parts[0].shape[1]}")
@@ -143,7 +143,7 @@ def _report_damage(bag: Bag, on_damage: str) -> None:
 def _as_layout(layout):
     if layout is None:
         return None
-    from navhd_sim.layout import SensorLayout, load_layout
+    from navhd.layout import SensorLayout, load_layout
 
     if isinstance(layout, SensorLayout):
         return layout
@@ -152,16 +152,9 @@ def _as_layout(layout):
     raise TypeError(f"layout must be a SensorLayout or a YAML path, got {type(layout).__name__}")
 
 
-def _primitives(profile: str, wheels, wheel_base) -> tuple[np.ndarray, float] | None:
-    if wheels is not None and wheel_base is not None:
-        return np.asarray(wheels, dtype=np.float64).reshape(-1, 2), float(wheel_base)
-    try:
-        from navhd_sim.profiles import get_profile
-    except ImportError:
-        return None
-    config = get_profile(profile)
-    w = np.asarray(config.action_wheels if wheels is None else wheels, dtype=np.float64)
-    return w.reshape(-1, 2), float(config.wheel_base if wheel_base is None else wheel_base)
+def _primitives(wheels, wheel_base) -> tuple[np.ndarray, float]:
+    w = np.asarray(robot.ACTION_WHEELS if wheels is None else wheels, dtype=np.float64)
+    return w.reshape(-1, 2), float(robot.WHEEL_BASE if wheel_base is None else wheel_base)
 
 
 # ---------------------------------------------------------------- topics
@@ -284,8 +277,8 @@ _INVALID = 3  # a frame status beside join.OK / STALE / INCOMPLETE
 
 
 def _normalize_rows(ranges: np.ndarray, max_range: np.ndarray, d: int) -> np.ndarray:
-    """`navhd_sim.layout.normalize`, once per layout (a bag may change layout mid-run)."""
-    from navhd_sim.layout import normalize
+    """`navhd.layout.normalize`, once per layout (a bag may change layout mid-run)."""
+    from navhd.layout import normalize
 
     obs = np.zeros((len(ranges), d), np.float32)
     if len(ranges) == 0:
@@ -314,7 +307,7 @@ def _pick_clock(clock: str, ranges_stamped: bool, actions_stamped: bool, r: np.n
 
 
 def _layouts_in_bag(bag: Bag) -> dict[int, object]:
-    from navhd_sim.layout import SensorLayout, SensorSpec
+    from navhd.layout import SensorLayout, SensorSpec
 
     out = {}
     topics = _of_type(bag, LAYOUT)
@@ -381,7 +374,7 @@ def _array_frames(bag, topic, fixed_layout, invalid):
 
 def _sensor_layout_for(bag, topics, fixed_layout):
     """The layout, and for each of its sensors the topic that carries it."""
-    from navhd_sim.layout import SensorLayout, SensorSpec
+    from navhd.layout import SensorLayout, SensorSpec
 
     by_name = {t.rsplit("/", 1)[-1]: t for t in topics}
     layout = fixed_layout
@@ -459,9 +452,6 @@ def _action_stream(bag, topic, primitives, invalid):
             stamped &= stamp != 0
             head.append(stamp)
     if kind != ACTION:
-        if primitives is None:
-            raise BagError(f"{bag.path}: {topic} is a cmd_vel; pass wheels= and wheel_base= "
-                           "(navhd_sim.profiles is not importable)")
         ok = np.isfinite(lin) & np.isfinite(ang)
         invalid["undecodable action"] += int((~ok).sum())
         values = twist_to_action(np.asarray(lin)[ok], np.asarray(ang)[ok], *primitives)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -57,7 +58,7 @@ class ExportReport:
 def max_ranges_from_layout(layout: dict | None, d: int) -> np.ndarray:
     """Each sensor's max_range (m) from a checkpoint's layout dict; the default layout if none."""
     if layout is None:
-        from navhd_sim.layout import default_layout
+        from navhd.layout import default_layout
 
         layout = default_layout().to_dict()
     sensors = layout.get("sensors") if isinstance(layout, dict) else None
@@ -78,33 +79,10 @@ def navhd_parameters(model: torch.nn.Module) -> tuple[np.ndarray, np.ndarray, np
         raise ValueError(f"not a NavHD model: no parameter {exc}") from exc
 
 
-def simulated_ranges(model: torch.nn.Module, layout: dict | None, count: int, seed: int,
-                     explore: float = 0.3) -> np.ndarray:
-    """`count` REP 117 range frames [count, d] from seeded sim rollouts of the float policy."""
-    from navhd_sim.env import MicrobotEnv
-    from navhd_sim.layout import SensorLayout, normalize
-
-    env = MicrobotEnv(layout=SensorLayout.from_dict(layout) if layout else None)
-    rng = np.random.default_rng(seed)
-    max_range = env.layout.as_arrays()["max_range"]
-    frames = []
-    _, info = env.reset(seed=seed)
-    episode = 0
-    with torch.no_grad():
-        while len(frames) < count:
-            ranges = np.asarray(info["ranges_m"], dtype=np.float32)
-            frames.append(ranges)
-            if rng.random() < explore:
-                action = int(rng.integers(0, 4))
-            else:
-                obs = torch.from_numpy(np.nan_to_num(normalize(ranges, max_range), nan=0.0))
-                action = int(model(obs[None]).argmax(dim=1)[0])
-            _, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
-                episode += 1
-                _, info = env.reset(seed=seed + episode)
-    env.close()
-    return np.stack(frames)
+# (model, layout dict or None, count, seed) -> REP 117 range frames [count, d] in metres: where
+# the calibration and held-out frames come from (the simulator's rollouts of the float policy,
+# `navhd_sim.rollouts.simulated_ranges`, for `navhd export`; recorded frames work as well).
+FrameSource = Callable[[torch.nn.Module, "dict | None", int, int], np.ndarray]
 
 
 def agreement(model: torch.nn.Module, fixed: FixedPointNavHD, ranges_m: np.ndarray,
@@ -113,7 +91,7 @@ def agreement(model: torch.nn.Module, fixed: FixedPointNavHD, ranges_m: np.ndarr
     max |float score - fixed score|, the largest float top-2 margin among the frames where
     they disagree) over frames [N, d]. Scores are compared centred (minus their mean over
     actions), as the firmware reports them."""
-    from navhd_sim.layout import normalize
+    from navhd.layout import normalize
 
     obs = np.nan_to_num(normalize(ranges_m, max_range), nan=0.0)
     with torch.no_grad():
@@ -157,21 +135,22 @@ def c_header(blob: bytes, fixed: FixedPointNavHD, source: str) -> str:
 
 
 def export_model(model: torch.nn.Module, model_name: str, layout: dict | None, out_dir: Path,
-                 version: int, source: str, observations: int = 4000,
+                 version: int, source: str, *, frames: FrameSource, observations: int = 4000,
                  seed: int = 0) -> ExportReport:
-    """Quantize a float NavHD, write header + blob + report.json into out_dir."""
+    """Quantize a float NavHD, write header + blob + report.json into out_dir; `frames` gives
+    the range frames to calibrate on and to measure agreement on (different seeds)."""
     if model_name != "navhd":
         raise ValueError(f"the firmware runs NavHD models; {model_name!r} cannot be exported")
     model = model.eval()
     B, b, C = navhd_parameters(model)
     max_range = max_ranges_from_layout(layout, B.shape[1])
     # calibration and held-out frames come from different rollouts (seeds)
-    calib = simulated_ranges(model, layout, observations, seed + 7919)
+    calib = frames(model, layout, observations, seed + 7919)
     probe = quantize_navhd(B, b, C, max_range, version=version)
     fixed = quantize_navhd(B, b, C, max_range, version=version,
                            calibration_q15=observe_q15(calib, probe))
     blob = to_blob(fixed)
-    ranges = simulated_ranges(model, layout, observations, seed)
+    ranges = frames(model, layout, observations, seed)
     agree, agree_clear, err, worst_gap = agreement(model, fixed, ranges, max_range)
     out_dir.mkdir(parents=True, exist_ok=True)
     header_path = out_dir / HEADER_NAME
@@ -193,7 +172,8 @@ def export_model(model: torch.nn.Module, model_name: str, layout: dict | None, o
 
 
 def export_checkpoint(model_path: str | Path, out_dir: str | Path, version: int | None = None,
-                      observations: int = 4000, seed: int = 0) -> ExportReport:
+                      *, frames: FrameSource, observations: int = 4000,
+                      seed: int = 0) -> ExportReport:
     """Load a checkpoint (navhd.checkpoint) and export it; see `export_model`.
 
     Args:
@@ -214,4 +194,5 @@ def export_checkpoint(model_path: str | Path, out_dir: str | Path, version: int 
         else:
             version = 1
     return export_model(model, ckpt.model_name, ckpt.layout, Path(out_dir), int(version),
-                        source=Path(model_path).as_posix(), observations=observations, seed=seed)
+                        source=Path(model_path).as_posix(), frames=frames,
+                        observations=observations, seed=seed)

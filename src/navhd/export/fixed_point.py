@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from navhd import actions
+
 SIN_LERP_BITS = 5  # 2^5 linear pieces per half-turn (firmware/src/infer_m4.S hard-codes it)
 SIN_LERP_SIZE = 1 << SIN_LERP_BITS
 SIN_AMPLITUDE = 16384  # Q14
@@ -410,8 +412,9 @@ def c_sine_table_source() -> str:
 
 # --- the firmware's decision on one RangeArray (firmware/src/app.c navhd_app_decide) -------------
 
-ACTION_STOP = 0
-REASON_GREEDY, REASON_MALFORMED, REASON_UNKNOWN = 0, 3, 4
+ACTION_STOP = actions.STOP
+REASON_GREEDY, REASON_MALFORMED, REASON_UNKNOWN = (
+    actions.REASON_GREEDY, actions.REASON_MALFORMED, actions.REASON_UNKNOWN)
 MAX_UNKNOWN = 2
 
 

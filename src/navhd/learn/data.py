@@ -3,16 +3,16 @@
 - `ImitationData`: (observation, action) pairs for supervised training.
 - `TransitionArrays`: (s, a, r, s', terminated, truncated) for off-policy RL; a batch of any size.
 
-Adapters fill them from `.npz` files, from rosbag2 recordings (`navhd.bags`, imported lazily
-because it lives in the ROS stack) and from a live environment (`collect_demonstrations`, and the
-DQN loop itself). `navhd_msgs/Transition` messages map field for field onto `TransitionArrays`.
+Types only, so everything that makes or reads data can import them (`navhd.bags` too): the
+adapters that fill them live beside, `files.py` (`.npz` and rosbag2 recordings) and
+`rollouts.py` (a demonstrator in a live environment; the DQN loop fills its own).
+`navhd_msgs/Transition` messages map field for field onto `TransitionArrays`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -126,138 +126,3 @@ class TransitionArrays(NamedTuple):
     @staticmethod
     def concat(parts: Sequence[TransitionArrays]) -> TransitionArrays:
         return TransitionArrays(*(np.concatenate(f) for f in zip(*parts, strict=True)))
-
-
-def is_bag(path: str | Path) -> bool:
-    """A rosbag2 recording: a folder with metadata.yaml, or a single .mcap/.db3 file."""
-    p = Path(path)
-    return (p.is_dir() and (p / "metadata.yaml").exists()) or p.suffix in (".mcap", ".db3")
-
-
-def load_npz(path: str | Path) -> ImitationData | TransitionArrays:
-    """An `.npz` with `obs`, `actions` (imitation) or the six TransitionArrays fields."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise DataError(f"{path}: not a readable .npz file: {exc}") from None
-    if set(TransitionArrays._fields) <= set(arrays):
-        return TransitionArrays(*(arrays[f] for f in TransitionArrays._fields)).validated()
-    if {"obs", "actions"} <= set(arrays):
-        return ImitationData(arrays["obs"], arrays["actions"])
-    raise DataError(
-        f"{path}: needs arrays obs+actions or {list(TransitionArrays._fields)}, "
-        f"has {sorted(arrays)}"
-    )
-
-
-def save_npz(path: str | Path, data: ImitationData | TransitionArrays) -> None:
-    if isinstance(data, ImitationData):
-        np.savez(path, obs=data.obs, actions=data.actions)
-    else:
-        np.savez(path, **data._asdict())
-
-
-def load_imitation(paths: Sequence[str | Path]) -> ImitationData:
-    """Read (obs, action) pairs from .npz files and/or rosbag2 recordings."""
-    parts: list[ImitationData] = []
-    bags = [p for p in paths if is_bag(p)]
-    for p in paths:
-        if not is_bag(p):
-            data = load_npz(p)
-            if not isinstance(data, ImitationData):  # a transition file also holds pairs
-                data = ImitationData(data.obs, data.actions)
-            parts.append(data)
-    if bags:
-        from navhd import bags as bag_io  # the ROS stack's module; optional until it exists
-
-        obs, actions, _stats = bag_io.read_imitation([str(b) for b in bags])
-        parts.append(ImitationData(obs, actions))
-    if not parts:
-        raise DataError("no data files given")
-    return ImitationData.concat(parts)
-
-
-def load_transitions(paths: Sequence[str | Path]) -> TransitionArrays:
-    """Read transitions from .npz files and/or rosbag2 recordings (for replay pre-filling)."""
-    parts: list[TransitionArrays] = []
-    bags = [p for p in paths if is_bag(p)]
-    for p in paths:
-        if not is_bag(p):
-            data = load_npz(p)
-            if not isinstance(data, TransitionArrays):
-                raise DataError(f"{p}: holds (obs, action) pairs, not transitions")
-            parts.append(data)
-    if bags:
-        from navhd import bags as bag_io
-
-        parts.append(TransitionArrays(*bag_io.read_transitions([str(b) for b in bags])))
-    if not parts:
-        raise DataError("no data files given")
-    return TransitionArrays.concat(parts).validated()
-
-
-class FrameStacker:
-    """Stacks the last `history` observations of each env, newest first, for `navhd-perm`.
-
-    After a reset the history is filled with the first observation, so every stacked row is
-    well defined. With history 1 it passes observations through unchanged.
-
-    Shapes:
-        reset(obs [E, d]) -> [E, d * history]; step(obs [E, d], reset_mask [E]) -> same.
-    """
-
-    def __init__(self, history: int) -> None:
-        self.history = history
-        self._frames: np.ndarray | None = None
-
-    def reset(self, obs: np.ndarray) -> np.ndarray:
-        if self.history == 1:
-            return obs
-        self._frames = np.repeat(obs[:, None, :], self.history, axis=1)
-        return self._frames.reshape(len(obs), -1).copy()
-
-    def peek(self, obs: np.ndarray) -> np.ndarray:
-        """The stacked row `obs` would make, without advancing (for terminal next_obs)."""
-        if self.history == 1:
-            return obs
-        frames = np.concatenate([obs[:, None, :], self._frames[:, :-1]], axis=1)
-        return frames.reshape(len(obs), -1)
-
-    def step(self, obs: np.ndarray, reset_mask: np.ndarray | None = None) -> np.ndarray:
-        if self.history == 1:
-            return obs
-        self._frames = np.concatenate([obs[:, None, :], self._frames[:, :-1]], axis=1)
-        if reset_mask is not None and reset_mask.any():
-            self._frames[reset_mask] = obs[reset_mask][:, None, :]
-        return self._frames.reshape(len(obs), -1).copy()
-
-
-def collect_demonstrations(
-    vec_env, demonstrator, episodes: int, seed: int, history: int = 1
-) -> ImitationData:
-    """Run a demonstrator in a vector env and record (obs, action) pairs of `episodes` episodes.
-
-    Args:
-        vec_env: a gymnasium vector env.
-        demonstrator: has `act_batch(obs [E, d]) -> actions [E]` (it sees the newest frame
-            only) and, if it keeps per-episode state, `reset(rows=mask)`.
-        history: frames per recorded observation (FrameStacker), for navhd-perm.
-    """
-    from navhd.learn.envs import VectorStepper
-
-    stepper = VectorStepper(vec_env, seed=seed, history=history)
-    width = vec_env.single_observation_space.shape[0]
-    reset = getattr(demonstrator, "reset", None)
-    obs_parts, act_parts = [], []
-    done = 0
-    while done < episodes:
-        obs = stepper.obs
-        if reset is not None and stepper.fresh.any():
-            reset(rows=stepper.fresh)
-        actions = np.asarray(demonstrator.act_batch(obs[:, :width]), dtype=np.int64)
-        step = stepper.step(actions)
-        obs_parts.append(obs[step.valid])
-        act_parts.append(actions[step.valid])
-        done += len(step.finished)
-    return ImitationData(np.concatenate(obs_parts), np.concatenate(act_parts))

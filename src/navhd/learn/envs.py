@@ -1,88 +1,19 @@
-"""How a learner gets and steps its environments.
+"""How a learner steps its environments: any gymnasium vector env, handed in by its caller.
 
-`make_vector_env` builds the simulator's vector env (`navhd_sim.VectorMicrobotEnv`) or, for a
-spec "package.module:function", whatever that function returns (a gymnasium vector env); the
-tests use that to train on small envs of their own. `VectorStepper` hides gymnasium's two
-autoreset modes and turns each vector step into valid transitions and finished-episode stats.
+The learners never build an environment themselves (the `navhd` command line builds the
+simulator's, `navhd_bringup.cli.envs`; the tests build small ones of their own), so this package
+does not depend on the simulator. `VectorStepper` hides gymnasium's two autoreset modes and turns
+each vector step into valid transitions and finished-episode stats.
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import Any, NamedTuple, Protocol
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from navhd.learn.data import FrameStacker, TransitionArrays
-
-SIM = "navhd_sim"
-
-
-def _resolve(spec: str) -> Any:
-    module_name, _, attr = spec.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-        return getattr(module, attr) if attr else module
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"env spec {spec!r}: {exc}") from None
-
-
-def make_vector_env(
-    num_envs: int, seed: int, *, env: str = SIM, profile: str = "nominal", layout: Any = None
-) -> Any:
-    """A gymnasium vector env of `num_envs` copies.
-
-    Args:
-        env: "navhd_sim" (the simulator) or "package.module:function"; the function is called as
-            function(num_envs=, seed=, profile=, layout=).
-        profile: the simulator's profile name (navhd_sim.profiles).
-        layout: a navhd_sim SensorLayout, or None for the default.
-    """
-    if env == SIM:
-        import navhd_sim
-
-        return navhd_sim.VectorMicrobotEnv(num_envs, profile=profile, layout=layout, seed=seed)
-    return _resolve(env)(num_envs=num_envs, seed=seed, profile=profile, layout=layout)
-
-
-class Demonstrator(Protocol):
-    """A scripted expert over a vector of envs: `act_batch(obs [E, d]) -> actions [E]`;
-    `reset(rows=mask)` forgets per-env state (a turn in progress) when those envs start anew."""
-
-    def act_batch(self, obs: np.ndarray) -> np.ndarray: ...
-
-    def reset(self, rows: np.ndarray | None = None) -> None: ...
-
-
-class _SimDemonstrator:
-    def __init__(self, layout: Any) -> None:
-        from navhd_sim.demonstrator import ScriptedDemonstrator
-        from navhd_sim.layout import default_layout
-
-        self.demo = ScriptedDemonstrator(layout if layout is not None else default_layout())
-
-    def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        return self.demo.act_batch(obs, normalized=True)
-
-    def reset(self, rows: np.ndarray | None = None) -> None:
-        self.demo.reset(rows)
-
-
-def make_demonstrator(env: str = SIM, layout: Any = None) -> Demonstrator:
-    """The scripted expert that records imitation data: navhd_sim's ScriptedDemonstrator, or
-    the `demonstrator(layout)` function of a "package.module:function" env spec's module."""
-    if env == SIM:
-        return _SimDemonstrator(layout)
-    return _resolve(env.partition(":")[0]).demonstrator(layout)
-
-
-def sim_layout(sensors: int | None) -> Any:
-    """The simulator's layout for `--sensors D` (None: the default 8-sensor layout)."""
-    from navhd_sim import layout as sim_layout_mod
-
-    if sensors is None:
-        return sim_layout_mod.default_layout()
-    return sim_layout_mod.ring_layout(sensors)
+from navhd.frames import FrameStacker
+from navhd.learn.data import TransitionArrays
 
 
 class EpisodeStats(NamedTuple):

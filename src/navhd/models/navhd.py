@@ -69,7 +69,7 @@ class NavHDPerm(NavHD):
     each of width d. Each frame is encoded by equation (1) with the same B, b; frame j is
     permuted j times (rho = cyclic shift by one) and the frames are bound (multiplied):
         h = phi(s_t) * rho(phi(s_{t-1})) * ... * rho^{H-1}(phi(s_{t-H+1}))
-    The learners stack the frames (`navhd.learn.data.FrameStacker`), so replay stays Markov.
+    The learners stack the frames (`navhd.frames.FrameStacker`), so replay stays Markov.
 
     Shapes:
         forward: s [N, d * history] -> scores [N, k].

@@ -16,13 +16,13 @@ from __future__ import annotations
 import zlib
 from pathlib import Path
 
-from navhd_sim import ros_interface as ri
-from navhd_sim.layout import default_layout, ring_layout
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
+from navhd.layout import default_layout, ring_layout
 from navhd.learn.dqn import DQNConfig
 from navhd.learn.online import OnlineConfig, OnlineLearner, transitions_from_messages
+from navhd.ros import interface as ri
 from navhd_msgs.msg import ModelUpdate, Transition
 
 
@@ -95,7 +95,7 @@ class LearnerNode(Node):
 
     def _imitate(self, p: dict) -> None:
         """Fit the bags' (range, action) pairs exactly as `navhd train --algo imitation` does."""
-        from navhd.cli import main as navhd_main
+        from navhd_bringup.cli import main as navhd_main
 
         if not p["bags"]:
             raise ValueError("algo imitation needs bags of range + action topics")

@@ -20,7 +20,7 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 
-from navhd_sim.layout import SensorLayout, SensorSpec
+from navhd.layout import SensorLayout, SensorSpec
 
 DEFAULT_NAMESPACE = "/microbot"
 

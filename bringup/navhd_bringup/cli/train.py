@@ -21,10 +21,10 @@ import yaml
 
 from navhd.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from navhd.learn.dqn import DQNConfig, DQNTrainer, train_loop
-from navhd.learn.envs import SIM, make_demonstrator, make_vector_env
 from navhd.learn.evaluate import evaluate
 from navhd.learn.imitation import ImitationConfig, ImitationTrainer
 from navhd.models import MODELS, build
+from navhd_bringup.cli.envs import SIM, make_demonstrator, make_vector_env
 
 DQN_COLUMNS = ["episode", "env_steps", "updates", "wall_s", "eval_reward_mean", "eval_reward_std",
                "eval_distance_mean", "eval_distance_std", "eval_collisions", "epsilon"]
@@ -123,7 +123,7 @@ def _seed_everything(seed: int) -> None:
 def _layout_for(cfg: dict[str, Any]) -> Any:
     if cfg["env"] != SIM or cfg["sensors"] is None:
         return None
-    from navhd.learn.envs import sim_layout
+    from navhd_bringup.cli.envs import sim_layout
 
     return sim_layout(cfg["sensors"])
 
@@ -202,7 +202,7 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
         trainer.load_state_dict(ckpt.trainer_state["dqn"])
         wall_before = ckpt.trainer_state["wall_s"]
     elif cfg["data"]:
-        from navhd.learn.data import load_transitions
+        from navhd.learn.files import load_transitions
 
         trainer.observe(load_transitions(cfg["data"]))
     metrics = MetricsCSV(out / "metrics.csv", DQN_COLUMNS,
@@ -299,7 +299,8 @@ def parser_default_episodes() -> int:
 def _train_imitation(cfg: dict[str, Any], out: Path, progress: bool) -> int:
     from tqdm import tqdm
 
-    from navhd.learn.data import collect_demonstrations, load_imitation
+    from navhd.learn.files import load_imitation
+    from navhd.learn.rollouts import collect_demonstrations
 
     seed = cfg["seed"]
     _seed_everything(seed)

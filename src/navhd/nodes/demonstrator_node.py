@@ -9,19 +9,19 @@ Publishes:
                                                      REASON_COMMANDED, the frame's stamp copied
                                                      (so a bag labels each frame exactly)
 
-The driving itself is `navhd_sim.demonstrator.ScriptedDemonstrator`; this node only adapts
+The driving itself is `navhd.demonstrator.ScriptedDemonstrator`; this node only adapts
 messages. Frames that do not fit the layout (length, layout_version) are not answered and are
 logged once per run of bad frames; frames before a layout arrived are counted and waited out.
 """
 from __future__ import annotations
 
 import numpy as np
-from navhd_sim import ros_interface as ri
-from navhd_sim.demonstrator import ScriptedDemonstrator
-from navhd_sim.layout import SensorLayout as Layout
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
+from navhd.demonstrator import ScriptedDemonstrator
+from navhd.layout import SensorLayout as Layout
+from navhd.ros import interface as ri
 from navhd_msgs.msg import Action, RangeArray, SensorLayout, Transition
 
 NAN_SCORES = [float("nan")] * Action.NUM_ACTIONS

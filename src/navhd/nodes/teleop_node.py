@@ -19,11 +19,12 @@ import time
 import tty
 
 import rclpy
-from navhd_sim import ros_interface as ri
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from navhd.actions import ACTION_NAMES
+from navhd.ros import interface as ri
 from navhd_msgs.msg import Action
 
 QUIT = -1
@@ -34,8 +35,7 @@ KEYS = {
     "s": Action.STOP, " ": Action.STOP, "\x1b[B": Action.STOP,
     "q": QUIT, "\x03": QUIT,
 }
-NAMES = {Action.STOP: "STOP", Action.FORWARD: "FORWARD", Action.FORWARD_LEFT: "FORWARD_LEFT",
-         Action.FORWARD_RIGHT: "FORWARD_RIGHT"}
+NAMES = dict(enumerate(ACTION_NAMES))
 HELP = ("teleop: w/Up forward, a/Left forward-left, d/Right forward-right, "
         "s/Down/space stop, q quit")
 NAN_SCORES = [float("nan")] * Action.NUM_ACTIONS

@@ -30,7 +30,7 @@ def test_dqn_navhd_improves_over_the_untrained_policy(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "navhd",
+            "navhd_bringup",
             "train",
             "--algo",
             "dqn",
@@ -74,7 +74,7 @@ def test_imitation_of_the_sim_demonstrator(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "navhd",
+            "navhd_bringup",
             "train",
             "--algo",
             "imitation",

@@ -53,7 +53,7 @@ def ensure_model(model: Path) -> Path:
     if model != SHIPPED_MODEL:
         raise SystemExit(f"navhd demo: no checkpoint at {model}")
     print(f"navhd demo: {model} is missing; training it: navhd {' '.join(TRAIN_COMMAND)}")
-    from navhd.cli import main
+    from navhd_bringup.cli import main
 
     if main(TRAIN_COMMAND) != 0 or not model.exists():
         raise SystemExit("navhd demo: training the policy failed")
@@ -88,11 +88,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def report(bag: Path, out: Path, args: argparse.Namespace) -> int:
-    from navhd_sim.layout import default_layout
     from navhd_sim.profiles import get_profile
     from navhd_sim.render import draw_trajectory
 
-    from navhd.run_summary import read_run
+    from navhd.layout import default_layout
+    from navhd_bringup.run_summary import read_run
 
     config = get_profile(args.profile)
     summary, trajectories = read_run(bag, args.namespace, dt=config.dt)

@@ -21,12 +21,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from navhd_sim.render import render_episode
+    from navhd_sim.episodes import render_episode
 
     layout = None
     if args.model is not None:
-        from navhd.cli.evaluate import sim_layout_from
         from navhd.policy import Policy
+        from navhd_bringup.cli.evaluate import sim_layout_from
 
         try:
             policy = Policy.from_checkpoint(args.model)

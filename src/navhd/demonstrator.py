@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 
-from .env import FORWARD, FORWARD_LEFT, FORWARD_RIGHT
-from .layout import SensorLayout
+from navhd.actions import FORWARD, FORWARD_LEFT, FORWARD_RIGHT
+from navhd.layout import SensorLayout
 
 
 class ScriptedDemonstrator:

@@ -25,15 +25,17 @@ from pathlib import Path
 
 import numpy as np
 
+from navhd import robot
+
 MB1010_MIN_RANGE = 6 * 0.0254  # m
 MB1010_MAX_RANGE = 254 * 0.0254  # m
 MB1010_FOV = 0.6  # rad, full angle
 MB1010_RESOLUTION = 0.0254  # m, one inch
 MAX_SENSORS = 128  # navhd_msgs/SensorLayout.MAX_SENSORS
 
-# The micro:bot footprint the default layout is built on (see profiles.py for its derivation).
-DEFAULT_ROBOT_LENGTH = 0.165
-DEFAULT_ROBOT_WIDTH = 0.15
+# The micro:bot footprint the default layout is built on (navhd.robot).
+DEFAULT_ROBOT_LENGTH = robot.ROBOT_LENGTH
+DEFAULT_ROBOT_WIDTH = robot.ROBOT_WIDTH
 
 
 @dataclass(frozen=True)

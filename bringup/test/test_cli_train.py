@@ -21,9 +21,11 @@ import yaml
 from toy_env import demonstrator, make_vector
 
 from navhd.checkpoint import load_checkpoint
-from navhd.learn.data import ImitationData, collect_demonstrations, save_npz
+from navhd.learn.data import ImitationData
+from navhd.learn.files import save_npz
+from navhd.learn.rollouts import collect_demonstrations
 
-TEST_DIR = Path(__file__).resolve().parent
+TEST_DIR = Path(__file__).resolve().parents[2] / "src" / "test"  # toy_env.py
 TOY = "toy_env:make_vector"
 
 
@@ -36,7 +38,7 @@ def _env() -> dict[str, str]:
 
 def navhd(*args: str, check: bool = True, timeout: float = 120) -> subprocess.CompletedProcess:
     proc = subprocess.run(
-        [sys.executable, "-m", "navhd", *args],
+        [sys.executable, "-m", "navhd_bringup", *args],
         env=_env(),
         text=True,
         capture_output=True,
@@ -122,7 +124,7 @@ def test_kill_9_then_resume_continues_the_same_metrics(tmp_path: Path) -> None:
     cmd = [
         sys.executable,
         "-m",
-        "navhd",
+        "navhd_bringup",
         "train",
         "--algo",
         "dqn",

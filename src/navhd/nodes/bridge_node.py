@@ -26,9 +26,6 @@ import threading
 import time
 
 import rclpy
-from navhd_sim import ros_interface as ri
-from navhd_sim.layout import SensorLayout as Layout
-from navhd_sim.layout import SensorSpec, load_layout
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
@@ -50,6 +47,9 @@ from navhd.bridge import (
 )
 from navhd.bridge import convert as cv
 from navhd.bridge.zenoh_mirror import ZenohMirror, zenoh_config
+from navhd.layout import SensorLayout as Layout
+from navhd.layout import SensorSpec, load_layout
+from navhd.ros import interface as ri
 from navhd_msgs.msg import Action, Hello, ModelUpdate, RangeArray, SensorLayout, Telemetry
 
 MODES = ("mirror", "host_driven")

@@ -21,17 +21,17 @@ import zlib
 import numpy as np
 import torch
 from geometry_msgs.msg import Twist
-from navhd_sim import ros_interface as ri
-from navhd_sim.layout import SensorLayout as Layout
-from navhd_sim.profiles import get_profile
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Range
 
+from navhd import robot
 from navhd.checkpoint import CheckpointError, load_checkpoint
 from navhd.failsafe import FrameGuard, Reason, StaleWatch, TroubleLog
+from navhd.layout import SensorLayout as Layout
 from navhd.policy import Policy
 from navhd.range_sync import RangeSync
+from navhd.ros import interface as ri
 from navhd_msgs.msg import Action, ModelUpdate, RangeArray, SensorLayout
 
 NAN_SCORES = [float("nan")] * Action.NUM_ACTIONS
@@ -50,8 +50,7 @@ class PolicyNode(Node):
         self.trouble = TroubleLog()
         self.epsilon = p["epsilon"]
         self.rng = np.random.default_rng(p["seed"])
-        config = get_profile(p["profile"])
-        self.twists = [self._twist(vl, vr, config.wheel_base) for vl, vr in config.action_wheels]
+        self.twists = [self._twist(vl, vr) for vl, vr in robot.ACTION_WHEELS]
 
         self.action_pub = self.create_publisher(Action, ri.ACTION, ri.COMMAND_QOS)
         self.cmd_pub = self.create_publisher(Twist, ri.CMD_VEL, ri.COMMAND_QOS)
@@ -91,7 +90,6 @@ class PolicyNode(Node):
                 "'range_array' or 'ranges' (one sensor_msgs/Range per sensor)",
             ),
             "sync_window": (0.25, "s; how far apart per-sensor readings of one frame may be"),
-            "profile": ("nominal", "simulator profile whose wheel speeds cmd_vel reports"),
         }
         values = {}
         for name, (default, doc) in specs.items():
@@ -116,10 +114,10 @@ class PolicyNode(Node):
         return Layout.from_dict(policy.layout)
 
     @staticmethod
-    def _twist(v_left: float, v_right: float, wheel_base: float) -> Twist:
+    def _twist(v_left: float, v_right: float) -> Twist:
+        """cmd_vel of a primitive: the micro:bot's wheel speeds (navhd.robot)."""
         t = Twist()
-        t.linear.x = (v_left + v_right) / 2.0
-        t.angular.z = (v_right - v_left) / wheel_base
+        t.linear.x, t.angular.z = robot.wheels_to_twist(v_left, v_right)
         return t
 
     # --- inputs -----------------------------------------------------------------------------

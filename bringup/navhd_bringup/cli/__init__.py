@@ -1,6 +1,6 @@
 """`navhd`: the command line users see.
 
-Each subcommand lives in its own module under `navhd.cli` and exposes
+Each subcommand lives in its own module under `navhd_bringup.cli` and exposes
 `add_arguments(parser)` and `run(args) -> int`. Modules are imported only when their subcommand
 runs, so `navhd --help` stays fast and a missing optional dependency breaks only its command.
 """
@@ -13,13 +13,13 @@ import sys
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "train": ("navhd.cli.train", "train a model (imitation or Double DQN)"),
-    "eval": ("navhd.cli.evaluate", "evaluate a checkpoint in the simulator, print JSON"),
-    "render": ("navhd.cli.render", "render an episode of a policy to GIF and PNG"),
-    "export": ("navhd.cli.export", "quantize a checkpoint for the Cortex-M4 firmware"),
-    "bringup": ("navhd.cli.bringup", "start a scenario's nodes as separate processes"),
-    "record": ("navhd.cli.record", "record a demonstrator or teleop dataset to rosbag2"),
-    "demo": ("navhd.cli.demo", "the main job: closed-loop sim + policy run, bag, summary"),
+    "train": ("navhd_bringup.cli.train", "train a model (imitation or Double DQN)"),
+    "eval": ("navhd_bringup.cli.evaluate", "evaluate a checkpoint in the simulator, print JSON"),
+    "render": ("navhd_bringup.cli.render", "render an episode of a policy to GIF and PNG"),
+    "export": ("navhd_bringup.cli.export", "quantize a checkpoint for the Cortex-M4 firmware"),
+    "bringup": ("navhd_bringup.cli.bringup", "start a scenario's nodes as separate processes"),
+    "record": ("navhd_bringup.cli.record", "record a demonstrator or teleop dataset to rosbag2"),
+    "demo": ("navhd_bringup.cli.demo", "the main job: closed-loop sim + policy run, bag, summary"),
 }
 
 

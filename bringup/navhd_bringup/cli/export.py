@@ -25,6 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import torch
+    from navhd_sim.rollouts import simulated_ranges
 
     from navhd.checkpoint import CheckpointError
     from navhd.export.exporter import AGREEMENT_TARGET, export_checkpoint
@@ -32,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     try:
         report = export_checkpoint(args.model, args.out, version=args.version,
+                                   frames=simulated_ranges,
                                    observations=args.observations, seed=args.seed)
     except (CheckpointError, ValueError, OSError) as exc:
         print(f"navhd export: {exc}", file=sys.stderr)

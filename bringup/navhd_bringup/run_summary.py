@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from rosbags.highlevel import AnyReader
 
+from navhd.actions import ACTION_NAMES
 from navhd.ros_types import typestore
 
 
@@ -51,7 +52,7 @@ def read_run(
             raise ValueError(f"{bag}: no {namespace}/transition or {namespace}/odom topic")
         for conn, _t, raw in reader.messages(connections=conns):
             wanted[conn.topic].append(reader.deserialize(raw, conn.msgtype))
-    names = ("STOP", "FORWARD", "FORWARD_LEFT", "FORWARD_RIGHT")
+    names = ACTION_NAMES
     summary = RunSummary(actions={n: 0 for n in names})
     ends = []
     for t in transitions:

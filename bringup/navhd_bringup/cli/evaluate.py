@@ -10,9 +10,9 @@ import sys
 from pathlib import Path
 
 from navhd.checkpoint import CheckpointError
-from navhd.learn.envs import SIM, make_vector_env
 from navhd.learn.evaluate import evaluate
 from navhd.policy import Policy
+from navhd_bringup.cli.envs import SIM, make_vector_env
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,7 +31,7 @@ def sim_layout_from(policy: Policy, env: str):
     """The checkpoint's sensor layout as the simulator's object (None: the env's default)."""
     if env != SIM or policy.layout is None:
         return None
-    from navhd_sim.layout import SensorLayout
+    from navhd.layout import SensorLayout
 
     return SensorLayout.from_dict(policy.layout)
 
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
 def run_baseline(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from navhd.learn.envs import make_demonstrator
+    from navhd_bringup.cli.envs import make_demonstrator
 
     env = make_vector_env(args.episodes, args.seed, env=args.env, profile=args.profile)
     if args.policy == "random":

@@ -21,12 +21,12 @@ import fnmatch
 import importlib
 from pathlib import Path
 
-from navhd_sim import ros_interface as ri
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from navhd.recorder import BagRecorder, RecorderError
+from navhd.ros import interface as ri
 
 RECORD_DEPTH = 100  # a recorder must not drop messages while the disk is slow
 STATUS_PERIOD = 5.0  # s between progress lines

@@ -1,5 +1,0 @@
-import sys
-
-from navhd.cli import main
-
-sys.exit(main())
