@@ -1,0 +1,136 @@
+"""Node parameters declared in one place, with their types, defaults, bounds and meaning.
+
+Every NavHD node lists its parameters as `Param`s and calls `declare(node, PARAMS)`, which
+returns a plain dict of checked values. Why not `declare_parameter(name, default)` alone:
+
+- ROS infers a parameter's type from its value, and a YAML `bags: []` has none, so the node dies
+  with ParameterUninitializedException (the shipped learner scenario did). Here a list parameter
+  that is empty or unset in the YAML is its typed default.
+- YAML writes `rate: 2` for a float; ROS then refuses it as an integer. Here an integer is
+  accepted where a float is declared.
+- A wrong value (a string for a number, a mode that does not exist, a negative timeout, a
+  required path left empty) is a `ParameterError` naming the node, the parameter, what was given
+  and what is expected, raised before the node builds anything.
+
+Parameters are declared with dynamic typing so that those checks, not rclpy's, decide; the
+descriptor still says the type (`additional_constraints`) for `ros2 param describe`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor
+
+Scalar = bool | int | float | str
+
+
+class ParameterError(ValueError):
+    """A parameter's value is missing, of the wrong type or out of range."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One node parameter.
+
+    Attributes:
+        name: the ROS parameter name.
+        default: its value when the YAML and the command line leave it out; its type is the
+            parameter's type (a tuple is a list of the element type of `item`).
+        doc: what it means, with units.
+        choices: the only values allowed, if any.
+        low, high: inclusive bounds of a number.
+        required: an empty string (or list) is an error, not "none".
+        item: element type of a list parameter (str, float, int); only used with a tuple default.
+    """
+
+    name: str
+    default: Scalar | tuple
+    doc: str
+    choices: tuple | None = None
+    low: float | None = None
+    high: float | None = None
+    required: bool = False
+    item: type = str
+
+    @property
+    def kind(self) -> type:
+        return tuple if isinstance(self.default, tuple) else type(self.default)
+
+    def describe(self) -> str:
+        kind = f"list of {self.item.__name__}" if self.kind is tuple else self.kind.__name__
+        parts = [kind]
+        if self.choices:
+            parts.append("one of " + ", ".join(map(str, self.choices)))
+        if self.low is not None or self.high is not None:
+            parts.append(f"in [{self.low}, {self.high}]")
+        return "; ".join(parts)
+
+    def check(self, value: Any, node_name: str = "node") -> Any:
+        """`value` as this parameter's type, or ParameterError."""
+        where = f"{node_name}: parameter '{self.name}'"
+        if value is None:  # unset, or a YAML empty list (no type)
+            value = self.default
+        kind = self.kind
+        if kind is tuple:
+            if not isinstance(value, list | tuple):
+                raise ParameterError(f"{where} must be a {self.describe()}, got {value!r}")
+            try:
+                out: Any = [self._scalar(self.item, v, where) for v in value]
+            except ParameterError:
+                raise ParameterError(
+                    f"{where} must be a {self.describe()}, got {value!r}"
+                ) from None
+        else:
+            out = self._scalar(kind, value, where)
+        if self.required and out in ("", []):
+            raise ParameterError(f"{where} is required ({self.doc})")
+        if self.choices is not None and out not in self.choices:
+            raise ParameterError(
+                f"{where} must be one of {list(self.choices)}, got {out!r}"
+            )
+        if isinstance(out, int | float) and not isinstance(out, bool):
+            if (self.low is not None and out < self.low) or (
+                self.high is not None and out > self.high
+            ):
+                raise ParameterError(
+                    f"{where} must be in [{self.low}, {self.high}], got {out!r}"
+                )
+        return out
+
+    def _scalar(self, kind: type, value: Any, where: str) -> Any:
+        if kind is bool:
+            if isinstance(value, bool):
+                return value
+        elif kind is int:
+            if isinstance(value, int) and not isinstance(value, bool):
+                return value
+        elif kind is float:
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                if not math.isfinite(value):
+                    raise ParameterError(f"{where} must be finite, got {value!r}")
+                return float(value)
+        elif kind is str:
+            if isinstance(value, str):
+                return value
+        raise ParameterError(f"{where} must be a {kind.__name__}, got {value!r}")
+
+
+def declare(node: Any, params: Sequence[Param]) -> dict[str, Any]:
+    """Declare `params` on an rclpy node and return {name: checked value}.
+
+    Raises:
+        ParameterError: a value of the wrong type, out of bounds, or a required one missing.
+    """
+    values: dict[str, Any] = {}
+    for p in params:
+        descriptor = ParameterDescriptor(
+            description=p.doc, additional_constraints=p.describe(), dynamic_typing=True
+        )
+        default = list(p.default) if isinstance(p.default, tuple) else p.default
+        node.declare_parameter(p.name, default, descriptor)
+        values[p.name] = p.check(node.get_parameter(p.name).value, node.get_name())
+    return values
