@@ -16,6 +16,7 @@ help:
 	@echo "make fuzz      fuzz the firmware's frame decoder (FUZZ_SECONDS=60)"
 	@echo "make setup     create .venv and build navhd_msgs (the others call it)"
 	@echo "make lock      re-resolve requirements/requirements.in into requirements.lock"
+	@echo "make lint      ruff over everything, mypy over the ROS-free core (also inside make test)"
 
 setup:
 	@bash scripts/setup.sh
@@ -41,7 +42,7 @@ lock:
 	  requirements/requirements.in -o requirements/requirements.lock
 
 lint: setup
-	$(PY) -m ruff check src sim_node bringup tests bench scripts
+	@bash scripts/lint.sh
 
 clean:
 	rm -rf build bench/results
