@@ -7,6 +7,7 @@ it does need rclpy: the simulator core never imports it.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 
 import rclpy
@@ -21,6 +22,7 @@ from rclpy.qos import (
 )
 
 from navhd.layout import SensorLayout, SensorSpec
+from navhd.ros.params import ParameterError
 
 DEFAULT_NAMESPACE = "/microbot"
 
@@ -85,16 +87,21 @@ def spin_node(make_node: Callable[[], Node], args: list[str] | None = None) -> N
     Ctrl-C and SIGTERM end the spin (rclpy's handlers shut the context down). Such a signal can
     land while the executor is taking a message, and rclpy then raises from inside `take_message`
     (RuntimeError) instead of ExternalShutdownException: once the context is down, that is part of
-    stopping, not a failure. An error while the context is still up (a bad parameter, a missing
-    checkpoint) propagates, so the process exits non-zero with the traceback.
+    stopping, not a failure. A bad parameter (ParameterError) is the user's to fix, not a bug: it
+    is printed as its one line on stderr and the process exits with status 2 (as a bad command
+    line would). Any other error while the context is still up (a missing checkpoint) propagates,
+    so the process exits non-zero with the traceback.
     """
     rclpy.init(args=args)
     node = None
+    bad_parameter = None
     try:
         node = make_node()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except ParameterError as exc:
+        bad_parameter = exc
     except Exception:
         if rclpy.ok():
             raise
@@ -102,3 +109,6 @@ def spin_node(make_node: Callable[[], Node], args: list[str] | None = None) -> N
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if bad_parameter is not None:
+        print(f"error: {bad_parameter}", file=sys.stderr, flush=True)
+        sys.exit(2)

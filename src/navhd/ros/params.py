@@ -4,8 +4,8 @@ Every NavHD node lists its parameters as `Param`s and calls `declare(node, PARAM
 returns a plain dict of checked values. Why not `declare_parameter(name, default)` alone:
 
 - ROS infers a parameter's type from its value, and a YAML `bags: []` has none, so the node dies
-  with ParameterUninitializedException (the shipped learner scenario did). Here a list parameter
-  that is empty or unset in the YAML is its typed default.
+  with ParameterUninitializedException (the shipped learner scenario did). Here a YAML `[]` is
+  an empty list of the declared element type, and an unset list parameter is its default.
 - YAML writes `rate: 2` for a float; ROS then refuses it as an integer. Here an integer is
   accepted where a float is declared.
 - A wrong value (a string for a number, a mode that does not exist, a negative timeout, a
@@ -42,9 +42,12 @@ class Param:
             parameter's type (a tuple is a list of the element type of `item`).
         doc: what it means, with units.
         choices: the only values allowed, if any.
-        low, high: inclusive bounds of a number.
+        low, high: bounds of a number, inclusive (but see `low_exclusive`).
         required: an empty string (or list) is an error, not "none".
         item: element type of a list parameter (str, float, int); only used with a tuple default.
+        low_exclusive: the value must be strictly above `low` (a period, a rate: `> 0`).
+
+    Choices and bounds apply to each element of a list parameter.
     """
 
     name: str
@@ -55,6 +58,7 @@ class Param:
     high: float | None = None
     required: bool = False
     item: type = str
+    low_exclusive: bool = False
 
     @property
     def kind(self) -> type:
@@ -66,42 +70,56 @@ class Param:
         if self.choices:
             parts.append("one of " + ", ".join(map(str, self.choices)))
         if self.low is not None or self.high is not None:
-            parts.append(f"in [{self.low}, {self.high}]")
+            parts.append(self._range())
+        if self.required:
+            parts.append("required")
         return "; ".join(parts)
+
+    def _range(self) -> str:
+        low = ("> " if self.low_exclusive else ">= ") + str(self.low)
+        high = f"<= {self.high}"
+        if self.low is None:
+            return high
+        return low if self.high is None else f"{low} and {high}"
 
     def check(self, value: Any, node_name: str = "node") -> Any:
         """`value` as this parameter's type, or ParameterError."""
         where = f"{node_name}: parameter '{self.name}'"
         if value is None:  # unset, or a YAML empty list (no type)
             value = self.default
-        kind = self.kind
-        if kind is tuple:
+        if self.kind is tuple:
+            kind = f"a list of {self.item.__name__}"
             if not isinstance(value, list | tuple):
-                raise ParameterError(f"{where} must be a {self.describe()}, got {value!r}")
+                raise ParameterError(f"{where} must be {kind}, got {value!r}")
             try:
                 out: Any = [self._scalar(self.item, v, where) for v in value]
             except ParameterError:
-                raise ParameterError(
-                    f"{where} must be a {self.describe()}, got {value!r}"
-                ) from None
+                raise ParameterError(f"{where} must be {kind}, got {value!r}") from None
+            if self.required and not out:
+                raise ParameterError(f"{where} is required: {self.doc}")
+            for v in out:
+                self._in_range(v, f"{where} (element {v!r})")
         else:
-            out = self._scalar(kind, value, where)
-        if self.required and out in ("", []):
-            raise ParameterError(f"{where} is required ({self.doc})")
-        if self.choices is not None and out not in self.choices:
-            raise ParameterError(
-                f"{where} must be one of {list(self.choices)}, got {out!r}"
-            )
-        if isinstance(out, int | float) and not isinstance(out, bool):
-            if (self.low is not None and out < self.low) or (
-                self.high is not None and out > self.high
-            ):
-                raise ParameterError(
-                    f"{where} must be in [{self.low}, {self.high}], got {out!r}"
-                )
+            out = self._scalar(self.kind, value, where)
+            if self.required and out == "":
+                raise ParameterError(f"{where} is required: {self.doc}")
+            self._in_range(out, where)
         return out
 
-    def _scalar(self, kind: type, value: Any, where: str) -> Any:
+    def _in_range(self, value: Any, where: str) -> None:
+        if self.choices is not None and value not in self.choices:
+            raise ParameterError(f"{where} must be one of {list(self.choices)}, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return
+        too_low = self.low is not None and (
+            value <= self.low if self.low_exclusive else value < self.low
+        )
+        too_high = self.high is not None and value > self.high
+        if too_low or too_high:
+            raise ParameterError(f"{where} must be {self._range()}, got {value!r}")
+
+    @staticmethod
+    def _scalar(kind: type, value: Any, where: str) -> Any:
         if kind is bool:
             if isinstance(value, bool):
                 return value
@@ -116,7 +134,8 @@ class Param:
         elif kind is str:
             if isinstance(value, str):
                 return value
-        raise ParameterError(f"{where} must be a {kind.__name__}, got {value!r}")
+        article = "an" if kind is int else "a"
+        raise ParameterError(f"{where} must be {article} {kind.__name__}, got {value!r}")
 
 
 def declare(node: Any, params: Sequence[Param]) -> dict[str, Any]:
@@ -132,5 +151,10 @@ def declare(node: Any, params: Sequence[Param]) -> dict[str, Any]:
         )
         default = list(p.default) if isinstance(p.default, tuple) else p.default
         node.declare_parameter(p.name, default, descriptor)
-        values[p.name] = p.check(node.get_parameter(p.name).value, node.get_name())
+        value = node.get_parameter(p.name).value
+        # A YAML `[]` reaches rclpy untyped (NOT_SET, value None), as if it were not given; it
+        # was given, as an empty list (rclpy keeps the file's values in _parameter_overrides).
+        if value is None and p.name in getattr(node, "_parameter_overrides", {}):
+            value = []
+        values[p.name] = p.check(value, node.get_name())
     return values
