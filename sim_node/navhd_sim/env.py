@@ -12,9 +12,9 @@ from gymnasium import spaces
 # The action set is the robot's (navhd_msgs/msg/Action.msg), re-exported for env users.
 from navhd.actions import ACTION_NAMES, FORWARD, FORWARD_LEFT, FORWARD_RIGHT, STOP  # noqa: F401
 from navhd.layout import SensorLayout, default_layout
-from .profiles import SimConfig, get_profile
-from .world import Worlds
 
+from .profiles import SimConfig, get_profile
+from .world import OneWorld
 
 
 class MicrobotEnv(gym.Env):
@@ -85,12 +85,16 @@ class MicrobotEnv(gym.Env):
         d = len(self.layout)
         self.observation_space = spaces.Box(0.0, 1.0, (d,), np.float32)
         self.action_space = spaces.Discrete(4)
-        self.worlds = Worlds(cfg, self.layout, 1)
+        self.worlds = OneWorld(cfg, self.layout)
+        # The motion, chosen once: pymunk's contact dynamics or the closed form (physics.py says
+        # why both exist).
         self._physics = None
+        self._move = self.worlds.move_kinematic_one
         if cfg.physics == "pymunk":
             from .physics import PymunkWorld
 
             self._physics = PymunkWorld(self.worlds)
+            self._move = self._physics.move
         self._wheel_rows = [tuple(row) for row in self.worlds.action_wheels.tolist()]
         self._started = False
         self._over = False
@@ -142,16 +146,8 @@ class MicrobotEnv(gym.Env):
         if self._over:
             raise RuntimeError("the episode is over (terminated or truncated); call reset()")
         w = self.worlds
-        rng = self.np_random
-        vl, vr = w.wheel_command_one(*wheels)
-        w.update_chasers(rng)
-        if self._physics is None:
-            collided, out = w.move_kinematic_one(vl, vr)
-        else:
-            collided, out = self._physics.move(vl, vr)
-        w.steps += 1
-        w.sense(slice(None), rng)
-        reward, terminated, truncated, collision, out = w.outcome_one(collided, out)
+        step = w.step_one(wheels, self.np_random, self._move)
+        reward, terminated, truncated, collision, out = step
         self._last_collision, self._last_out = collision, out
         self._over = terminated or truncated
         if self.render_mode == "human":

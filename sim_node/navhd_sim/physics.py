@@ -1,5 +1,14 @@
 """pymunk rigid-body motion for one world: contacts, tyre friction, chasers pushing the robot.
 
+Why a second motion beside the closed form (world.py): the closed form is what N worlds train
+with, as arrays, and it has no contact response (a touch ends the episode, or the robot is held at
+its last free substep). The single env, and so the sim_node, defaults to this one for runs that go
+on after a touch (terminate_on_collision=False: teleop, demonstrations), where the robot should
+slide along what it touched and be shoved by people, as on the floor. Where episodes end at the
+touch (every profile) it changes the pose an episode ends at and, through the chasers' contacts
+with each other, walls and pillars, how a few episodes end. Both share every other rule;
+test_motion_equivalence.py measures where a touch makes them differ and bounds it.
+
 How the wheels drive a rigid body (the pattern of pymunk's top-down "tank" example): a kinematic
 control body carries the commanded velocity, and a pivot joint plus a gear joint, both with
 max_bias = 0, pull the robot's velocity towards it with at most the force (traction * m * g) and
@@ -25,7 +34,7 @@ import math
 
 import pymunk
 
-from .world import Worlds
+from .world import OneWorld
 
 GRAVITY = 9.81
 # The properties' own setters: pymunk routes `body.velocity = v` through a __setattr__ hook first,
@@ -36,15 +45,15 @@ ROBOT_TYPE, OBSTACLE_TYPE = 1, 2
 
 
 class PymunkWorld:
-    """Runs the motion of `worlds` (which must hold one world) in a pymunk space.
+    """Runs the motion of the single env's `OneWorld` in a pymunk space.
 
     The space, walls, bodies and joints are made once; `build()` after each reset swaps the
     pillars and puts the bodies where the new episode starts.
     """
 
-    def __init__(self, worlds: Worlds) -> None:
-        if worlds.n != 1:
-            raise ValueError("PymunkWorld moves exactly one world")
+    def __init__(self, worlds: OneWorld) -> None:
+        if not isinstance(worlds, OneWorld):
+            raise TypeError(f"PymunkWorld moves a OneWorld, got {type(worlds).__name__}")
         self.worlds = worlds
         cfg = worlds.cfg
         self._touched = False
@@ -145,7 +154,7 @@ class PymunkWorld:
     def move(self, vl: float, vr: float) -> tuple[bool, bool]:
         """One control step with effective wheel speeds (m/s); updates the worlds' state.
 
-        Returns (collided, out_of_bounds) like `Worlds.move_kinematic_one`.
+        Returns (collided, out_of_bounds) like `OneWorld.move_kinematic_one`.
         """
         w = self.worlds
         cfg = w.cfg

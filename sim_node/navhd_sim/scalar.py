@@ -1,18 +1,16 @@
-"""Pure-Python versions of the per-step rules for ONE world (the single env's fast path).
+"""geometry.py's formulas for ONE pose in plain floats (what `world.OneWorld` steps with).
 
 Why a second copy: at N = 1 numpy spends ~1 us of call overhead per array operation, and a step
-takes ~150 of them; plain floats do the same work 4-5x faster. These functions mirror
-geometry.py and world.py formula for formula, take the same random draws in the same order,
-and are tested against them (test_world.py: equal to 1e-9 on random states, and whole episodes of
-a one-world vector env and the kinematic single env agree). The batched versions stay the
-reference; change both together.
+takes ~150 of them; plain floats do the same work several times faster (measured: the single env
+runs ~3x faster kinematic and ~2x faster with pymunk than on the batched rules). These
+functions mirror geometry.py formula for formula and are tested against it (test_world.py: equal
+to 1e-9 on random states, and whole episodes of a one-world vector env and the kinematic single
+env agree). The batched versions stay the reference; change both together.
 """
 
 from __future__ import annotations
 
 import math
-
-import numpy as np
 
 TWO_PI = 2.0 * math.pi
 PI = math.pi
@@ -146,54 +144,3 @@ def integrate_diff_drive(
     mid = pose[2] + half
     th = (pose[2] + 2.0 * half + PI) % TWO_PI - PI
     return pose[0] + chord * math.cos(mid), pose[1] + chord * math.sin(mid), th
-
-
-def update_chasers(w, rng: np.random.Generator) -> None:
-    """`world.Worlds.update_chasers` for a one-world `w` (same draws, same rules)."""
-    cfg = w.cfg
-    nc = cfg.num_chasers
-    if nc == 0:
-        return
-    z = rng.standard_normal((1, nc))[0].tolist()
-    u = rng.random((3, 1, nc))[:, 0].tolist()
-    mode, timer, pause = w.chaser_mode[0], w.chaser_timer[0], w.chaser_pause[0]
-    modes, timers, pauses = mode.tolist(), timer.tolist(), pause.tolist()
-    heads = w.chaser_heading[0].tolist()
-    xy = w.chasers[0, :, :2].tolist()
-    aw, ah = w.arena
-    m = cfg.chaser_radius + 0.1
-    x, y, th = w.pose[0].tolist()
-    lead = cfg.lead_time * float(w.body_vel[0, 0])
-    tx, ty = x + lead * math.cos(th), y + lead * math.sin(th)
-    plo, phi = cfg.pause_steps
-    vel = w.chaser_vel[0]
-    for j in range(nc):
-        timers[j] -= 1
-        if timers[j] <= 0:
-            modes[j] = 1 - modes[j]
-            lo, hi = cfg.chase_steps if modes[j] == 1 else cfg.walk_steps
-            timers[j] = lo + math.floor(u[0][j] * (hi - lo + 1))
-            pauses[j] = 0
-        pauses[j] = max(pauses[j] - 1, 0)
-        chasing = modes[j] == 1
-        if chasing and pauses[j] == 0 and u[1][j] < cfg.pause_prob:
-            pauses[j] = plo + math.floor(u[2][j] * (phi - plo + 1))
-        cx, cy = xy[j]
-        if chasing:
-            head = math.atan2(ty - cy, tx - cx)
-            speed = 0.0 if pauses[j] > 0 else cfg.chase_speed
-        else:
-            head = heads[j] + cfg.heading_noise * z[j]
-            ch, sh = math.cos(head), math.sin(head)
-            if (cx < m and ch < 0) or (cx > aw - m and ch > 0):
-                head = PI - head
-            if (cy < m and sh < 0) or (cy > ah - m and sh > 0):
-                head = -head
-            speed = cfg.walk_speed
-        heads[j] = head
-        vel[j, 0] = speed * math.cos(head)
-        vel[j, 1] = speed * math.sin(head)
-    mode[:] = modes
-    timer[:] = timers
-    pause[:] = pauses
-    w.chaser_heading[0] = heads

@@ -1,12 +1,17 @@
 """The simulated world as batched numpy state: N independent arenas stepped at once.
 
-Both envs are built on `Worlds`: the vector env steps N of them with the closed-form
-(kinematic) motion; the single env holds one and either moves it the same way or hands the motion
-to pymunk (physics.py). Resets, chaser behaviour, sensing, noise, reward and termination are this
-file's rules in both cases, with the same random draws in the same order, so a single env and a
-one-world vector env with the same seed run the same episode (tested). A one-world `Worlds`
-(`scalar` true) runs the same rules in plain floats (scalar.py, the `*_one` methods): numpy's
-per-call overhead would make the single env 3x slower; tests hold the two paths equal.
+Two classes, one set of rules:
+- `Worlds` steps N arenas as arrays, with the closed-form (kinematic) motion; the vector env
+  holds one. Its methods have no per-mode branches.
+- `OneWorld` is a `Worlds` of one arena for the single env: it keeps the arrays (the env's
+  properties and the renderer read them) and runs the per-step rules in plain floats (the `*_one`
+  methods, with scalar.py's formulas). At n = 1 numpy's per-call overhead is most of the cost:
+  the batched rules run the single env about 3x slower (kinematic) and 2x slower (pymunk) than
+  the float ones, so the copy pays for itself. `OneWorld.step_one` takes the motion as an
+  argument: its own closed form, or pymunk's (physics.py), chosen once by the env.
+Resets, chaser behaviour, sensing, noise, reward and termination are the same in both, with the
+same random draws in the same order, so a single kinematic env and a one-world vector env with
+the same seed run the same episode (tested, as are the float rules against the batched ones).
 
 Chasers (the person of the paper's experiment) are a small state machine per chaser:
 walk (random heading drift at walk_speed, turning back from walls) for walk_steps, then chase
@@ -17,8 +22,11 @@ pause_steps) for chase_steps, then walk again.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
+
+from navhd.layout import SensorLayout
 
 from . import scalar
 from .geometry import (
@@ -29,7 +37,6 @@ from .geometry import (
     move_along_chord,
     wrap_angle,
 )
-from navhd.layout import SensorLayout
 from .profiles import SimConfig
 
 WALK, CHASE = 0, 1
@@ -86,12 +93,6 @@ class Worlds:
         self._chaser_hi = np.array([cfg.arena_width - r, cfg.arena_height - r])
         m = r + 0.1  # chasers walking nearer than this to a wall turn back from it
         self._walk_lo, self._walk_hi = m, np.array([cfg.arena_width - m, cfg.arena_height - m])
-        self.scalar = n == 1
-        self._obs_one: np.ndarray | None = None
-        self._limits = list(
-            zip(self.sensors.min_range.tolist(), self.sensors.max_range.tolist(), strict=True)
-        )
-        """Use the pure-Python rules of scalar.py (same results, faster at n = 1)."""
 
     # ------------------------------------------------------------------ reset
     def reset(self, indices: np.ndarray | list[int], rng: np.random.Generator) -> None:
@@ -162,8 +163,6 @@ class Worlds:
     # ------------------------------------------------------------------ one control step
     def wheel_command(self, wheels: np.ndarray) -> np.ndarray:
         """Commanded (v_left, v_right) [n, 2] -> what the motors do: latency, asymmetry, limits."""
-        if self.scalar:
-            return self._wheel_command_one(wheels)
         if self.cfg.control_latency:
             out = self.pending[:, 0].copy()
             self.pending[:, :-1] = self.pending[:, 1:]
@@ -173,27 +172,8 @@ class Worlds:
         lim = self.cfg.max_wheel_speed
         return np.minimum(np.maximum(out * self.gains, -lim), lim)  # np.clip, minus its wrapper
 
-    def _wheel_command_one(self, wheels: np.ndarray) -> np.ndarray:
-        return np.array([self.wheel_command_one(*wheels[0].tolist())])
-
-    def wheel_command_one(self, v_left: float, v_right: float) -> tuple[float, float]:
-        """`wheel_command` for n = 1 in plain floats."""
-        cfg = self.cfg
-        if cfg.control_latency:
-            vl, vr = self.pending[0, 0].tolist()
-            self.pending[0, :-1] = self.pending[0, 1:]
-            self.pending[0, -1] = (v_left, v_right)
-        else:
-            vl, vr = v_left, v_right
-        lim = cfg.max_wheel_speed
-        vl = min(max(vl * cfg.left_gain, -lim), lim)
-        vr = min(max(vr * cfg.right_gain, -lim), lim)
-        return vl, vr
-
     def update_chasers(self, rng: np.random.Generator) -> None:
         """Advance each chaser's walk / chase / pause machine one step; sets chaser_vel."""
-        if self.scalar:
-            return scalar.update_chasers(self, rng)
         cfg = self.cfg
         c = cfg.num_chasers
         if c == 0:
@@ -252,9 +232,6 @@ class Worlds:
 
         Returns (collided [n], out_of_bounds [n]).
         """
-        if self.scalar:
-            collided, out = self.move_kinematic_one(float(wheels[0, 0]), float(wheels[0, 1]))
-            return np.array([collided]), np.array([out])
         cfg = self.cfg
         dts = self.dt / cfg.substeps
         vl, vr = wheels[:, 0], wheels[:, 1]
@@ -274,7 +251,10 @@ class Worlds:
                 new, cfg.robot_length, cfg.robot_width, self.arena, cfg.walls, self.circles
             )
             hit = gap <= 0.0
-            collided, out = (hit, oob) if k == 0 else (collided | hit, out | oob)
+            if k == 0:
+                collided, out = hit, oob
+            else:
+                collided, out = collided | hit, out | oob
             if cfg.terminate_on_collision:
                 self.pose[:] = new
                 continue
@@ -300,8 +280,179 @@ class Worlds:
         np.divide(np.where(forward < 0.0, -path, path), dt, out=self.body_vel[:, 0])
         np.divide(wrap_angle(d[:, 2]), dt, out=self.body_vel[:, 1])
 
+    def confine_chasers(self) -> None:
+        """Keep chasers in the arena and out of the pillars (kinematic stand-in for contacts)."""
+        cfg = self.cfg
+        xy = self.chaser_xy
+        # np.clip to the arena, per axis, without its Python wrapper.
+        np.maximum(xy, self._chaser_lo, out=xy)
+        np.minimum(xy, self._chaser_hi, out=xy)
+        if cfg.num_static:
+            d = xy[:, :, None, :] - self.statics[:, None, :, :2]
+            dist = np.sqrt((d * d).sum(-1))
+            need = self.statics[:, None, :, 2] + cfg.chaser_radius
+            push = np.where(dist < need, need / np.maximum(dist, 1e-9) - 1.0, 0.0)
+            xy += (d * push[..., None]).sum(axis=2)
+
+    def sense(
+        self, idx: np.ndarray | slice, rng: np.random.Generator, clearance_known: bool = False
+    ) -> None:
+        """A sensor frame for worlds `idx`: true_dist, then ranges_m (noisy in `field`).
+
+        Also gap and oob, unless `clearance_known` (move_kinematic left them at this pose).
+        """
+        dist = self.sensors.distances(self.pose[idx], self.circles[idx])
+        self.true_dist[idx] = dist
+        if self.cfg.has_noise:
+            dist = apply_sonar_noise(dist, self.cfg, self.sensors.min_range, rng)
+        self.ranges_m[idx] = self.sensors.to_rep117(dist)
+        if not clearance_known:
+            cfg = self.cfg
+            self.gap[idx], self.oob[idx] = clearance(
+                self.pose[idx], cfg.robot_length, cfg.robot_width, self.arena, cfg.walls,
+                self.circles[idx],
+            )  # fmt: skip
+
+    def outcome(self, collided: np.ndarray, out: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Reward r = alpha - 100 beta and the episode's end, for the step just taken.
+
+        Args:
+            collided, out: [n] what the motion reported (touches in between substeps).
+
+        Returns (reward, terminated, truncated, collision, out_of_bounds), each [n].
+        """
+        cfg = self.cfg
+        collision = collided | (self.gap <= 0.0)
+        out_of_bounds = out | self.oob
+        beta = collision | out_of_bounds
+        alpha = (self.gap >= cfg.safe_distance) & ~beta
+        reward = cfg.alive_reward * alpha - cfg.collision_penalty * beta
+        terminated = beta if cfg.terminate_on_collision else np.zeros(self.n, dtype=bool)
+        truncated = (self.steps >= cfg.max_steps) & ~terminated
+        return reward, terminated, truncated, collision, out_of_bounds
+
+    def observation(self, idx: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """normalize() of ranges_m, float32 [n, d] (inlined: the sim never emits NaN)."""
+        scaled = self.ranges_m[idx] / self.max_range
+        return np.minimum(np.maximum(scaled, 0.0), 1.0).astype(np.float32)
+
+    def step_kinematic(
+        self, wheels: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, ...]:
+        """One control step of all n worlds with commanded wheel speeds [n, 2].
+
+        Returns `outcome()`'s (reward, terminated, truncated, collision, out_of_bounds).
+        """
+        effective = self.wheel_command(wheels)
+        self.update_chasers(rng)
+        collided, out = self.move_kinematic(effective)
+        self.steps += 1
+        self.sense(slice(None), rng, clearance_known=True)
+        return self.outcome(collided, out)
+
+
+class OneWorld(Worlds):
+    """The single env's world: `Worlds` with n = 1, stepped in plain floats.
+
+    The batched methods still work on it (n = 1); `sense` and `update_chasers` are replaced by
+    float versions (the same rules and random draws), and the `*_one` methods are the rest of a
+    step in plain Python values. The module docstring says why.
+    """
+
+    def __init__(self, cfg: SimConfig, layout: SensorLayout) -> None:
+        super().__init__(cfg, layout, 1)
+        self._obs_one: np.ndarray | None = None
+        self._limits = list(
+            zip(self.sensors.min_range.tolist(), self.sensors.max_range.tolist(), strict=True)
+        )
+
+    def step_one(
+        self,
+        wheels: tuple[float, float],
+        rng: np.random.Generator,
+        move: Callable[[float, float], tuple[bool, bool]],
+    ) -> tuple[float, bool, bool, bool, bool]:
+        """One control step with commanded (v_left, v_right), m/s.
+
+        Args:
+            move: the motion, effective wheel speeds -> (collided, out_of_bounds):
+                `self.move_kinematic_one` or a `physics.PymunkWorld`'s `move`.
+
+        Returns `outcome_one()`'s (reward, terminated, truncated, collision, out_of_bounds).
+        """
+        vl, vr = self.wheel_command_one(*wheels)
+        self.update_chasers(rng)
+        collided, out = move(vl, vr)
+        self.steps += 1
+        self.sense(0, rng)
+        return self.outcome_one(collided, out)
+
+    def wheel_command_one(self, v_left: float, v_right: float) -> tuple[float, float]:
+        """`wheel_command` in plain floats."""
+        cfg = self.cfg
+        if cfg.control_latency:
+            vl, vr = self.pending[0, 0].tolist()
+            self.pending[0, :-1] = self.pending[0, 1:]
+            self.pending[0, -1] = (v_left, v_right)
+        else:
+            vl, vr = v_left, v_right
+        lim = cfg.max_wheel_speed
+        vl = min(max(vl * cfg.left_gain, -lim), lim)
+        vr = min(max(vr * cfg.right_gain, -lim), lim)
+        return vl, vr
+
+    def update_chasers(self, rng: np.random.Generator) -> None:
+        """`Worlds.update_chasers` in plain floats (same draws, same rules)."""
+        cfg = self.cfg
+        nc = cfg.num_chasers
+        if nc == 0:
+            return
+        z = rng.standard_normal((1, nc))[0].tolist()
+        u = rng.random((3, 1, nc))[:, 0].tolist()
+        mode, timer, pause = self.chaser_mode[0], self.chaser_timer[0], self.chaser_pause[0]
+        modes, timers, pauses = mode.tolist(), timer.tolist(), pause.tolist()
+        heads = self.chaser_heading[0].tolist()
+        xy = self.chasers[0, :, :2].tolist()
+        aw, ah = self.arena
+        m = cfg.chaser_radius + 0.1
+        x, y, th = self.pose[0].tolist()
+        lead = cfg.lead_time * float(self.body_vel[0, 0])
+        tx, ty = x + lead * math.cos(th), y + lead * math.sin(th)
+        plo, phi = cfg.pause_steps
+        vel = self.chaser_vel[0]
+        for j in range(nc):
+            timers[j] -= 1
+            if timers[j] <= 0:
+                modes[j] = 1 - modes[j]
+                lo, hi = cfg.chase_steps if modes[j] == CHASE else cfg.walk_steps
+                timers[j] = lo + math.floor(u[0][j] * (hi - lo + 1))
+                pauses[j] = 0
+            pauses[j] = max(pauses[j] - 1, 0)
+            chasing = modes[j] == CHASE
+            if chasing and pauses[j] == 0 and u[1][j] < cfg.pause_prob:
+                pauses[j] = plo + math.floor(u[2][j] * (phi - plo + 1))
+            cx, cy = xy[j]
+            if chasing:
+                head = math.atan2(ty - cy, tx - cx)
+                speed = 0.0 if pauses[j] > 0 else cfg.chase_speed
+            else:
+                head = heads[j] + cfg.heading_noise * z[j]
+                ch, sh = math.cos(head), math.sin(head)
+                if (cx < m and ch < 0) or (cx > aw - m and ch > 0):
+                    head = math.pi - head
+                if (cy < m and sh < 0) or (cy > ah - m and sh > 0):
+                    head = -head
+                speed = cfg.walk_speed
+            heads[j] = head
+            vel[j, 0] = speed * math.cos(head)
+            vel[j, 1] = speed * math.sin(head)
+        mode[:] = modes
+        timer[:] = timers
+        pause[:] = pauses
+        self.chaser_heading[0] = heads
+
     def move_kinematic_one(self, vl: float, vr: float) -> tuple[bool, bool]:
-        """`move_kinematic` for n = 1 in plain floats (scalar.py explains why)."""
+        """`move_kinematic` in plain floats."""
         cfg = self.cfg
         dts = self.dt / cfg.substeps
         pose = tuple(self.pose[0].tolist())
@@ -354,50 +505,18 @@ class Worlds:
         return collided, out
 
     def measure_velocity_one(self, start: tuple[float, float, float], path: float) -> None:
-        """`_measure_velocity` for n = 1 (also used by the pymunk backend)."""
+        """`_measure_velocity` in plain floats (the pymunk motion uses it too)."""
         dt = self.dt
         x, y, th = self.pose[0].tolist()
         forward = (x - start[0]) * math.cos(start[2]) + (y - start[1]) * math.sin(start[2])
         self.body_vel[0, 0] = (-path if forward < 0.0 else path) / dt
         self.body_vel[0, 1] = ((th - start[2] + math.pi) % (2 * math.pi) - math.pi) / dt
 
-    def confine_chasers(self) -> None:
-        """Keep chasers in the arena and out of the pillars (kinematic stand-in for contacts)."""
-        cfg = self.cfg
-        xy = self.chaser_xy
-        # np.clip to the arena, per axis, without its Python wrapper.
-        np.maximum(xy, self._chaser_lo, out=xy)
-        np.minimum(xy, self._chaser_hi, out=xy)
-        if cfg.num_static:
-            d = xy[:, :, None, :] - self.statics[:, None, :, :2]
-            dist = np.sqrt((d * d).sum(-1))
-            need = self.statics[:, None, :, 2] + cfg.chaser_radius
-            push = np.where(dist < need, need / np.maximum(dist, 1e-9) - 1.0, 0.0)
-            xy += (d * push[..., None]).sum(axis=2)
-
     def sense(
-        self, idx: np.ndarray | slice, rng: np.random.Generator, clearance_known: bool = False
-    ) -> None:
-        """A sensor frame for worlds `idx`: true_dist, then ranges_m (noisy in `field`).
-
-        Also gap and oob, unless `clearance_known` (move_kinematic left them at this pose).
-        """
-        if self.scalar:
-            return self._sense_one(rng, clearance_known)
-        dist = self.sensors.distances(self.pose[idx], self.circles[idx])
-        self.true_dist[idx] = dist
-        if self.cfg.has_noise:
-            dist = apply_sonar_noise(dist, self.cfg, self.sensors.min_range, rng)
-        self.ranges_m[idx] = self.sensors.to_rep117(dist)
-        if not clearance_known:
-            cfg = self.cfg
-            self.gap[idx], self.oob[idx] = clearance(
-                self.pose[idx], cfg.robot_length, cfg.robot_width, self.arena, cfg.walls,
-                self.circles[idx],
-            )  # fmt: skip
-
-    def _sense_one(self, rng: np.random.Generator, clearance_known: bool = False) -> None:
-        """`sense` for n = 1 in plain floats."""
+        self, idx: np.ndarray | slice | int, rng: np.random.Generator,
+        clearance_known: bool = False,
+    ) -> None:  # fmt: skip
+        """`Worlds.sense` of the one world (whatever `idx`) in plain floats."""
         cfg = self.cfg
         pose = tuple(self.pose[0].tolist())
         circles = self.circles[0].tolist()
@@ -427,35 +546,14 @@ class Worlds:
                 pose, cfg.robot_length, cfg.robot_width, self.arena, cfg.walls, circles
             )
 
-    def outcome(self, collided: np.ndarray, out: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Reward r = alpha - 100 beta and the episode's end, for the step just taken.
-
-        Args:
-            collided, out: [n] what the motion reported (touches in between substeps).
-
-        Returns (reward, terminated, truncated, collision, out_of_bounds), each [n].
-        """
-        cfg = self.cfg
-        if self.scalar:
-            values = self.outcome_one(bool(collided[0]), bool(out[0]))
-            return tuple(np.array([v]) for v in values)
-        collision = collided | (self.gap <= 0.0)
-        out_of_bounds = out | self.oob
-        beta = collision | out_of_bounds
-        alpha = (self.gap >= cfg.safe_distance) & ~beta
-        reward = cfg.alive_reward * alpha - cfg.collision_penalty * beta
-        terminated = beta if cfg.terminate_on_collision else np.zeros(self.n, dtype=bool)
-        truncated = (self.steps >= cfg.max_steps) & ~terminated
-        return reward, terminated, truncated, collision, out_of_bounds
-
     def observation_one(self) -> np.ndarray:
-        """float32 [d] observation of world 0 (n = 1), from the last sensor frame."""
+        """float32 [d] observation, from the last sensor frame."""
         if self._obs_one is not None:
             return self._obs_one
         return self.observation()[0]
 
     def outcome_one(self, collided: bool, out: bool) -> tuple[float, bool, bool, bool, bool]:
-        """`outcome` for n = 1 in plain Python values."""
+        """`outcome` in plain Python values."""
         cfg = self.cfg
         gap = float(self.gap[0])
         collision = collided or gap <= 0.0
@@ -466,22 +564,3 @@ class Worlds:
         terminated = beta and cfg.terminate_on_collision
         truncated = int(self.steps[0]) >= cfg.max_steps and not terminated
         return reward, terminated, truncated, collision, out_of_bounds
-
-    def observation(self, idx: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """normalize() of ranges_m, float32 [n, d] (inlined: the sim never emits NaN)."""
-        scaled = self.ranges_m[idx] / self.max_range
-        return np.minimum(np.maximum(scaled, 0.0), 1.0).astype(np.float32)
-
-    def step_kinematic(
-        self, wheels: np.ndarray, rng: np.random.Generator
-    ) -> tuple[np.ndarray, ...]:
-        """One control step of all n worlds with commanded wheel speeds [n, 2].
-
-        Returns `outcome()`'s (reward, terminated, truncated, collision, out_of_bounds).
-        """
-        effective = self.wheel_command(wheels)
-        self.update_chasers(rng)
-        collided, out = self.move_kinematic(effective)
-        self.steps += 1
-        self.sense(slice(None), rng, clearance_known=True)
-        return self.outcome(collided, out)

@@ -1,4 +1,4 @@
-"""The single env's pure-Python fast path (scalar.py) against the batched numpy rules."""
+"""The single env's plain-float world (`OneWorld`, scalar.py) against the batched numpy rules."""
 
 import math
 
@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from navhd_sim import get_profile, scalar
 from navhd_sim.geometry import SensorModel, clearance, integrate_diff_drive
+from navhd_sim.world import OneWorld, Worlds
+
 from navhd.layout import default_layout, ring_layout
-from navhd_sim.world import Worlds
 
 
 @pytest.mark.parametrize("layout", [default_layout(), ring_layout(37, fov=0.4)])
@@ -41,20 +42,18 @@ def test_scalar_integration_equals_the_batched_one():
 
 
 @pytest.mark.parametrize("profile", ["nominal", "field"])
-def test_scalar_chasers_equal_the_batched_ones(profile):
+def test_one_world_steps_equal_the_batched_ones(profile):
     cfg = get_profile(profile, num_chasers=3, walk_steps=(2, 5), chase_steps=(2, 5),
                       pause_prob=0.3)  # fmt: skip
-    fast, ref = Worlds(cfg, default_layout(), 1), Worlds(cfg, default_layout(), 1)
-    ref.scalar = False
+    fast, ref = OneWorld(cfg, default_layout()), Worlds(cfg, default_layout(), 1)
     for w in (fast, ref):
         w.reset([0], np.random.default_rng(5))
     r1, r2 = np.random.default_rng(9), np.random.default_rng(9)
     for _ in range(200):
-        wheels = np.array([[0.2, 0.06]])
-        out_fast = fast.step_kinematic(wheels, r1)
-        out_ref = ref.step_kinematic(wheels, r2)
-        for a, b in zip(out_fast, out_ref, strict=True):
-            np.testing.assert_array_equal(a, b)
+        out_fast = fast.step_one((0.2, 0.06), r1, fast.move_kinematic_one)
+        out_ref = ref.step_kinematic(np.array([[0.2, 0.06]]), r2)
+        assert out_fast == tuple(v[0] for v in out_ref)
+        np.testing.assert_allclose(fast.observation_one(), ref.observation()[0], atol=1e-6)
         for name in ("chaser_mode", "chaser_timer", "chaser_pause"):
             np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name))
         np.testing.assert_allclose(fast.circles, ref.circles, atol=1e-9)
