@@ -6,7 +6,8 @@ moves robots and chasers with the closed-form kinematics (`physics="kinematic"`)
 code the single env runs; what the vector env lacks is pymunk's contact response (pushing,
 sliding), which only matters after the contact that ends the episode. A one-world vector env and
 `MicrobotEnv(physics="kinematic")` with the same seed give identical episodes (tested); the
-pymunk single env agrees with them to 1e-6 m until a contact (tested).
+pymunk single env agrees with them to 1e-6 m until a contact, and within stated bounds through it
+(sim_node/test/test_motion_equivalence.py).
 
 Randomness: one Generator for all N worlds, from `reset(seed=...)`. Sub-env i is therefore not
 the single env seeded with seed + i; the whole batch is reproducible from its seed.

@@ -57,8 +57,9 @@ def test_one_world_vector_env_runs_the_single_envs_episodes(profile):
     """Same seed, same actions: the batched rules and the single env's give the same episodes."""
     seed = 11
     vec = VectorMicrobotEnv(1, profile=profile, seed=seed, num_static=2)
-    vec.worlds.scalar = False  # the batched numpy rules, as for N > 1
-    single = MicrobotEnv(profile, physics="kinematic", num_static=2)  # plain-float rules
+    # the vector env runs the batched numpy rules (Worlds) even at N = 1; the single env its
+    # plain-float OneWorld
+    single = MicrobotEnv(profile, physics="kinematic", num_static=2)
     vobs, _ = vec.reset(seed=seed)
     sobs, _ = single.reset(seed=seed)
     rng = np.random.default_rng(0)
