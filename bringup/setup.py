@@ -15,6 +15,8 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", glob("launch/*_launch.py")),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/sros2", glob("sros2/*.xml")),
+        (f"share/{PACKAGE}/zenoh", glob("zenoh/*.json5")),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

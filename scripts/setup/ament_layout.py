@@ -27,7 +27,7 @@ def lay_out(prefix: Path, repo: Path) -> list[Path]:
         share = prefix / "share" / pkg
         share.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(repo / folder / "package.xml", share / "package.xml")
-        for data in ("launch", "config"):  # what setup.py would install under share/PKG/
+        for data in ("launch", "config", "sros2", "zenoh"):  # setup.py's share/PKG/ folders
             source, target = repo / folder / data, share / data
             if source.is_dir():
                 if target.is_symlink() or target.is_file():
