@@ -20,10 +20,13 @@ import struct
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import nn
+
+if TYPE_CHECKING:
+    from navhd.models import Model
 
 MAGIC = b"NAVHDCK\0"
 FORMAT_VERSION = 1
@@ -48,7 +51,7 @@ class Checkpoint:
     extra: dict[str, Any] = field(default_factory=dict)
     checksum: str = ""
 
-    def build_model(self) -> nn.Module:
+    def build_model(self) -> Model:
         """Rebuild the model and load its parameters; a shape mismatch is a CheckpointError."""
         from navhd.models import MODELS, build
 
@@ -88,7 +91,7 @@ def layout_to_dict(layout: Any) -> dict[str, Any] | None:
         return layout
     if hasattr(layout, "to_dict"):
         return layout.to_dict()
-    if dataclasses.is_dataclass(layout):
+    if dataclasses.is_dataclass(layout) and not isinstance(layout, type):
         return dataclasses.asdict(layout)
     raise TypeError(f"cannot store a sensor layout of type {type(layout).__name__}")
 

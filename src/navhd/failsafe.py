@@ -122,6 +122,7 @@ class TroubleLog:
             return None
         previous, self._current = self._current, trouble
         if trouble is None:
+            assert previous is not None, "unchanged state returned above"
             return f"input usable again after {previous.name.lower()}: resuming the policy"
         self.episodes += 1
         return f"fail-safe STOP ({trouble.name.lower()}): {detail}"

@@ -29,17 +29,22 @@ class FrameStacker:
         self._frames = np.repeat(obs[:, None, :], self.history, axis=1)
         return self._frames.reshape(len(obs), -1).copy()
 
+    def _history(self) -> np.ndarray:
+        if self._frames is None:
+            raise RuntimeError("FrameStacker: reset() must come before step() and peek()")
+        return self._frames
+
     def peek(self, obs: np.ndarray) -> np.ndarray:
         """The stacked row `obs` would make, without advancing (for terminal next_obs)."""
         if self.history == 1:
             return obs
-        frames = np.concatenate([obs[:, None, :], self._frames[:, :-1]], axis=1)
+        frames = np.concatenate([obs[:, None, :], self._history()[:, :-1]], axis=1)
         return frames.reshape(len(obs), -1)
 
     def step(self, obs: np.ndarray, reset_mask: np.ndarray | None = None) -> np.ndarray:
         if self.history == 1:
             return obs
-        self._frames = np.concatenate([obs[:, None, :], self._frames[:, :-1]], axis=1)
+        self._frames = np.concatenate([obs[:, None, :], self._history()[:, :-1]], axis=1)
         if reset_mask is not None and reset_mask.any():
             self._frames[reset_mask] = obs[reset_mask][:, None, :]
         return self._frames.reshape(len(obs), -1).copy()

@@ -2,14 +2,16 @@
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from torch import nn
 
 from navhd.checkpoint import Checkpoint, load_checkpoint
 from navhd.frames import FrameStacker
+
+if TYPE_CHECKING:
+    from navhd.models import Model
 
 
 class Policy:
@@ -26,7 +28,7 @@ class Policy:
     """
 
     def __init__(
-        self, model: nn.Module, *, model_name: str | None = None,
+        self, model: Model, *, model_name: str | None = None,
         hyper: dict[str, Any] | None = None, layout: dict[str, Any] | None = None,
         checksum: str = "", version: int = 0,
     ) -> None:

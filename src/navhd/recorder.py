@@ -17,8 +17,10 @@ import threading
 import time
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 from rosbags.interfaces import (
+    Connection,
     Qos,
     QosDurability,
     QosHistory,
@@ -27,6 +29,8 @@ from rosbags.interfaces import (
     QosTime,
 )
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
 from navhd.ros_types import typestore
 
@@ -37,7 +41,7 @@ class RecorderError(RuntimeError):
     """A recorder used out of order (unknown topic, closed bag) or a type it cannot describe."""
 
 
-def qos_for_bag(qos) -> list[Qos]:
+def qos_for_bag(qos: Any) -> list[Qos]:
     """rosbag2's offered_qos_profiles entry for an rclpy QoSProfile (or a rosbags Qos, or None).
 
     Duck-typed on the profile's policy values so this module needs no rclpy.
@@ -89,7 +93,7 @@ class BagRecorder:
         self.flush_interval = flush_interval
         self.counts: dict[str, int] = {}
         self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[storage])
-        self._connections: dict[str, object] = {}
+        self._connections: dict[str, Connection] = {}
         self._lock = threading.Lock()  # writes come from executor threads, close from a signal
         self._open = False
         self._closed = False
@@ -121,7 +125,7 @@ class BagRecorder:
         return self._closed
 
     # ------------------------------------------------------------ writing
-    def add_topic(self, name: str, msgtype: str, qos=None) -> None:
+    def add_topic(self, name: str, msgtype: str, qos: Any = None) -> None:
         """Declare a topic before writing to it.
 
         Args:
@@ -167,12 +171,14 @@ class BagRecorder:
         # rosbags' storage writers hold the pending chunk / transaction; these are their own
         # methods and attributes (rosbags 0.11), used here because rosbags has no flush().
         storage = self._writer.storage
-        if self.storage == "mcap":
+        if isinstance(storage, McapWriter):
             if storage.chunk.bio.tell():
                 storage.close_chunk()
             storage.bio.flush()
-        else:
+        elif isinstance(storage, Sqlite3Writer):
             storage.conn.commit()
+        else:
+            raise RecorderError(f"{self.path}: cannot flush storage {storage!r}")
         self._last_flush = time.monotonic()
 
     def _check_open(self) -> None:

@@ -28,12 +28,25 @@ import warnings
 from collections import Counter
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from navhd import robot
 from navhd.bags.join import INCOMPLETE, OK, STALE, asof_labels, join_sensors, twist_to_action
-from navhd.bags.storage import Bag, BagError, BagWarning, expand_paths, iter_decoded, open_bag
+from navhd.bags.storage import (
+    Bag,
+    BagError,
+    BagWarning,
+    Msg,
+    expand_paths,
+    iter_decoded,
+    open_bag,
+)
+
+if TYPE_CHECKING:
+    from navhd.layout import SensorLayout, SensorSpec
+    from navhd.learn.data import TransitionArrays
 
 RANGE_ARRAY = "navhd_msgs/msg/RangeArray"
 RANGE = "sensor_msgs/msg/Range"
@@ -58,13 +71,13 @@ def read_imitation(
     *,
     range_topic: str | list[str] | None = None,
     action_topic: str | None = None,
-    layout=None,
+    layout: SensorLayout | str | Path | None = None,
     freshness: float = 0.5,
     clock: str = "auto",
     wheels: np.ndarray | None = None,
     wheel_base: float | None = None,
     on_damage: str = "warn",
-) -> tuple[np.ndarray, np.ndarray, dict]:
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """(observation, action) pairs from one or more recordings.
 
     Args:
@@ -99,8 +112,9 @@ def read_imitation(
     if not (isinstance(freshness, int | float) and math.isfinite(freshness) and freshness > 0):
         raise ValueError(f"freshness must be a positive number of seconds, got {freshness!r}")
     fixed_layout = _as_layout(layout)
-    obs_parts, act_parts, per_bag = [], [], []
-    used_layout = None
+    obs_parts: list[np.ndarray] = []
+    act_parts: list[np.ndarray] = []
+    per_bag: list[dict[str, Any]] = []
     for path in expand_paths(paths):
         bag = open_bag(path, _IMITATION_TYPES)
         _report_damage(bag, on_damage)
@@ -110,14 +124,14 @@ def read_imitation(
         if obs_parts and obs.shape[1] != obs_parts[0].shape[1]:
             raise BagError(f"{path}: frames of {obs.shape[1]} sensors, the bags before had "
                            f"{obs_parts[0].shape[1]}")
-        used_layout = used_layout or stats["layout"]
         obs_parts.append(obs)
         act_parts.append(actions)
         per_bag.append(stats)
-    total = {k: sum(s[k] for s in per_bag) for k in _COUNTS}
+    total: dict[str, Any] = {k: sum(s[k] for s in per_bag) for k in _COUNTS}
     if total["frames"] == 0:
         raise BagError("no training pairs in " + ", ".join(str(s["path"]) for s in per_bag)
                        + ": " + ", ".join(f"{k}={v}" for k, v in total.items()))
+    used_layout: SensorLayout = per_bag[0]["layout"]
     total.update(per_bag=per_bag, layout=used_layout, sensor_order=list(used_layout.frame_ids),
                  bags=len(per_bag), damage=[d for s in per_bag for d in s["damage"]],
                  other_distro_decodes=sum(s["other_distro_decodes"] for s in per_bag),
@@ -140,7 +154,7 @@ def _report_damage(bag: Bag, on_damage: str) -> None:
     warnings.warn(text + " (on_damage='raise' refuses such bags)", BagWarning, stacklevel=3)
 
 
-def _as_layout(layout):
+def _as_layout(layout: SensorLayout | str | Path | None) -> SensorLayout | None:
     if layout is None:
         return None
     from navhd.layout import SensorLayout, load_layout
@@ -152,7 +166,8 @@ def _as_layout(layout):
     raise TypeError(f"layout must be a SensorLayout or a YAML path, got {type(layout).__name__}")
 
 
-def _primitives(wheels, wheel_base) -> tuple[np.ndarray, float]:
+def _primitives(wheels: np.ndarray | None,
+                wheel_base: float | None) -> tuple[np.ndarray, float]:
     w = np.asarray(robot.ACTION_WHEELS if wheels is None else wheels, dtype=np.float64)
     return w.reshape(-1, 2), float(robot.WHEEL_BASE if wheel_base is None else wheel_base)
 
@@ -164,7 +179,8 @@ def _of_type(bag: Bag, *types: str) -> list[str]:
     return sorted(t for t, ty in bag.all_topics.items() if ty in types)
 
 
-def _choose_ranges(bag: Bag, range_topic) -> tuple[str, list[str]]:
+def _choose_ranges(bag: Bag, range_topic: str | list[str] | tuple[str, ...] | None,
+                   ) -> tuple[str, list[str]]:
     """('array', [topic]) or ('sensors', [Range topics])."""
     if isinstance(range_topic, list | tuple):
         missing = [t for t in range_topic if bag.all_topics.get(t) != RANGE]
@@ -202,7 +218,7 @@ def _choose_ranges(bag: Bag, range_topic) -> tuple[str, list[str]]:
                    f"{bag.all_topics}")
 
 
-def _choose_actions(bag: Bag, action_topic) -> str:
+def _choose_actions(bag: Bag, action_topic: str | None) -> str:
     if action_topic is not None:
         if bag.all_topics.get(action_topic) not in (ACTION, TWIST, TWIST_STAMPED):
             raise BagError(f"{bag.path}: {action_topic!r} is not an Action/Twist topic here "
@@ -218,18 +234,21 @@ def _choose_actions(bag: Bag, action_topic) -> str:
     raise BagError(f"{bag.path}: no Action or cmd_vel (Twist) topic; topics: {bag.all_topics}")
 
 
-def _stamp_ns(msg) -> int:
+def _stamp_ns(msg: Msg) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
 # ---------------------------------------------------------------- imitation, one bag
 
 
-def _imitation_from_bag(bag, range_topic, action_topic, fixed_layout, freshness_ns, clock,
-                        primitives):
+def _imitation_from_bag(
+    bag: Bag, range_topic: str | list[str] | None, action_topic: str | None,
+    fixed_layout: SensorLayout | None, freshness_ns: int, clock: str,
+    primitives: tuple[np.ndarray, float],
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     kind, range_topics = _choose_ranges(bag, range_topic)
     act_topic = _choose_actions(bag, action_topic)
-    invalid: Counter = Counter()
+    invalid: Counter[str] = Counter()
     act_t, actions, act_stamped = _action_stream(bag, act_topic, primitives, invalid)
     if kind == "array":
         frame_t, status, ranges, max_range, layout, stamped = _array_frames(
@@ -306,10 +325,10 @@ def _pick_clock(clock: str, ranges_stamped: bool, actions_stamped: bool, r: np.n
     return bool(a.min() <= r.max() + freshness_ns and r.min() <= a.max() + freshness_ns)
 
 
-def _layouts_in_bag(bag: Bag) -> dict[int, object]:
+def _layouts_in_bag(bag: Bag) -> dict[int, SensorLayout]:
     from navhd.layout import SensorLayout, SensorSpec
 
-    out = {}
+    out: dict[int, SensorLayout] = {}
     topics = _of_type(bag, LAYOUT)
     if len(topics) > 1:
         raise BagError(f"{bag.path}: several SensorLayout topics {topics}; pass layout=")
@@ -328,12 +347,18 @@ def _layouts_in_bag(bag: Bag) -> dict[int, object]:
     return out
 
 
-def _array_frames(bag, topic, fixed_layout, invalid):
-    layouts = {} if fixed_layout is not None else _layouts_in_bag(bag)
+def _array_frames(
+    bag: Bag, topic: str, fixed_layout: SensorLayout | None, invalid: Counter[str],
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, SensorLayout, bool]:
+    layouts: dict[int, SensorLayout] = {} if fixed_layout is not None else _layouts_in_bag(bag)
     if fixed_layout is None and not layouts:
         raise BagError(f"{bag.path}: no SensorLayout message to normalize {topic} with; "
                        "pass layout=")
-    recv, head, status, rows, maxr = [], [], [], [], []
+    recv: list[int] = []
+    head: list[int] = []
+    status: list[int] = []
+    rows: list[np.ndarray] = []
+    maxr: list[np.ndarray] = []
     first = fixed_layout or layouts[max(layouts)]
     d = len(first)
     stamped = True
@@ -351,28 +376,28 @@ def _array_frames(bag, topic, fixed_layout, invalid):
         head.append(stamp)
         layout = fixed_layout or layouts.get(int(msg.layout_version))
         r = np.asarray(msg.ranges, dtype=np.float64)
-        reason = None
         if layout is None:
             reason = "unknown layout version"
         elif len(r) != len(layout) or len(layout) != d:
             reason = "wrong length"
         elif (r[np.isfinite(r)] < 0).any():
             reason = "negative range"
-        if reason:
-            invalid[reason] += 1
-            status.append(_INVALID)
-            rows.append(np.full(d, np.nan))
-            maxr.append(np.ones(d))
         else:
             status.append(OK)
             rows.append(r)
             maxr.append(layout.as_arrays()["max_range"])
+            continue
+        invalid[reason] += 1
+        status.append(_INVALID)
+        rows.append(np.full(d, np.nan))
+        maxr.append(np.ones(d))
     frame_t = {"receive": np.asarray(recv, np.int64), "header": np.asarray(head, np.int64)}
     return (frame_t, np.asarray(status, np.int8), np.asarray(rows).reshape(-1, d),
             np.asarray(maxr).reshape(-1, d), first, stamped and bool(recv))
 
 
-def _sensor_layout_for(bag, topics, fixed_layout):
+def _sensor_layout_for(bag: Bag, topics: list[str], fixed_layout: SensorLayout | None,
+                       ) -> tuple[SensorLayout, list[str]]:
     """The layout, and for each of its sensors the topic that carries it."""
     from navhd.layout import SensorLayout, SensorSpec
 
@@ -387,7 +412,7 @@ def _sensor_layout_for(bag, topics, fixed_layout):
             raise BagError(f"{bag.path}: the layout's sensors {missing} have no Range topic "
                            f"among {sorted(topics)}")
         return layout, [by_name[f] for f in layout.frame_ids]
-    specs = []
+    specs: list[SensorSpec] = []
     for name in sorted(by_name):
         msg = next((m for _t, m in iter_decoded(bag, by_name[name]) if m is not None), None)
         if msg is None:
@@ -403,13 +428,17 @@ def _sensor_layout_for(bag, topics, fixed_layout):
     return layout, [by_name[n] for n in layout.frame_ids]
 
 
-def _sensor_streams(bag, topics, fixed_layout, invalid):
+def _sensor_streams(
+    bag: Bag, topics: list[str], fixed_layout: SensorLayout | None, invalid: Counter[str],
+) -> tuple[SensorLayout, dict[str, list[tuple[np.ndarray, np.ndarray]]], bool]:
     """Per sensor, in layout order, its readings on both clocks."""
     layout, ordered = _sensor_layout_for(bag, topics, fixed_layout)
-    streams = {"receive": [], "header": []}
+    streams: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"receive": [], "header": []}
     stamped = True
     for topic in ordered:
-        recv, head, vals = [], [], []
+        recv: list[int] = []
+        head: list[int] = []
+        vals: list[float] = []
         for t, msg in iter_decoded(bag, topic):
             if msg is None:
                 invalid["undecodable reading"] += 1
@@ -428,9 +457,15 @@ def _sensor_streams(bag, topics, fixed_layout, invalid):
     return layout, streams, stamped
 
 
-def _action_stream(bag, topic, primitives, invalid):
+def _action_stream(
+    bag: Bag, topic: str, primitives: tuple[np.ndarray, float], invalid: Counter[str],
+) -> tuple[dict[str, np.ndarray], np.ndarray, bool]:
     kind = bag.all_topics[topic]
-    recv, head, values, lin, ang = [], [], [], [], []
+    recv: list[int] = []
+    head: list[int] = []
+    values: list[int] = []
+    lin: list[float] = []
+    ang: list[float] = []
     stamped = kind != TWIST
     for t, msg in iter_decoded(bag, topic):
         if msg is None:
@@ -451,15 +486,18 @@ def _action_stream(bag, topic, primitives, invalid):
             stamp = _stamp_ns(msg)
             stamped &= stamp != 0
             head.append(stamp)
-    if kind != ACTION:
+    if kind == ACTION:
+        labels = np.asarray(values, np.int64)
+    else:
         ok = np.isfinite(lin) & np.isfinite(ang)
         invalid["undecodable action"] += int((~ok).sum())
-        values = twist_to_action(np.asarray(lin)[ok], np.asarray(ang)[ok], *primitives)
+        labels = np.asarray(
+            twist_to_action(np.asarray(lin)[ok], np.asarray(ang)[ok], *primitives), np.int64)
         recv = list(np.asarray(recv, np.int64)[ok])
         head = list(np.asarray(head, np.int64)[ok]) if stamped else []
     times = {"receive": np.asarray(recv, np.int64),
              "header": np.asarray(head if stamped else recv, np.int64)}
-    return times, np.asarray(values, np.int64), stamped and bool(recv)
+    return times, labels, stamped and bool(recv)
 
 
 # ---------------------------------------------------------------- transitions
@@ -470,8 +508,8 @@ def read_transitions(
     *,
     topic: str | None = None,
     on_damage: str = "warn",
-    stats: dict | None = None,
-):
+    stats: dict[str, Any] | None = None,
+) -> TransitionArrays:
     """DQN replay data from the Transition topic of one or more recordings.
 
     Transitions with NaN/Inf or out-of-[0, 1] states, a width other than the first one's, or an
@@ -489,8 +527,9 @@ def read_transitions(
     """
     from navhd.learn.data import TransitionArrays
 
-    parts, per_bag = [], []
-    width = None
+    parts: list[list[Msg]] = []
+    per_bag: list[dict[str, Any]] = []
+    width: int | None = None
     for path in expand_paths(paths):
         bag = open_bag(path, {TRANSITION})
         _report_damage(bag, on_damage)
@@ -503,8 +542,12 @@ def read_transitions(
             chosen = found[0]
         elif bag.all_topics.get(chosen) != TRANSITION:
             raise BagError(f"{bag.path}: {chosen!r} is not a Transition topic here")
-        rows, dropped = [], Counter()
+        rows: list[Msg] = []
+        dropped: Counter[str] = Counter()
         for _t, msg in iter_decoded(bag, chosen):
+            if msg is None:
+                dropped["undecodable"] += 1
+                continue
             reason = _transition_problem(msg, width)
             if reason:
                 dropped[reason] += 1
@@ -531,9 +574,7 @@ def read_transitions(
     )
 
 
-def _transition_problem(msg, width: int | None) -> str | None:
-    if msg is None:
-        return "undecodable"
+def _transition_problem(msg: Msg, width: int | None) -> str | None:
     s = np.asarray(msg.state, np.float64)
     n = np.asarray(msg.next_state, np.float64)
     if len(s) == 0 or len(n) != len(s) or (width is not None and len(s) != width):

@@ -79,7 +79,7 @@ def join_sensors(
             out_s.append(OK)
         pending[:] = False
 
-    previous = None
+    previous = 0  # time of the last reading: read only once one is pending, so never this 0
     for k in order:
         s, t = sensor[k], int(times[k])
         if pending[s]:

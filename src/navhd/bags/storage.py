@@ -23,6 +23,7 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, TypeAlias
 
 import yaml
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
@@ -31,6 +32,9 @@ from rosbags.typesys.store import Typestore
 from navhd.ros_types import typestore as navhd_typestore
 
 BAG_SUFFIXES = (".mcap", ".db3")
+# A decoded message: rosbags makes its class at run time from the definitions in the bag, so its
+# fields are known only then.
+Msg: TypeAlias = Any
 _SQL_BATCH = 5000
 
 
@@ -78,7 +82,7 @@ class Bag:
     damage: list[str]
     other_distro_decodes: int = 0
 
-    def decode(self, topic: str, index: int):
+    def decode(self, topic: str, index: int) -> Msg:
         data = self.topics[topic]
         return self.store.deserialize_cdr(data.raws[index], data.msgtype)
 
@@ -399,7 +403,7 @@ def _store_from_definitions(definitions: dict[str, tuple[str, str]], distro: str
     return store
 
 
-def iter_decoded(bag: Bag, topic: str) -> Iterator[tuple[int, object | None]]:
+def iter_decoded(bag: Bag, topic: str) -> Iterator[tuple[int, Msg | None]]:
     """(receive time ns, message or None when the bytes do not decode) for one topic."""
     data = bag.topics.get(topic)
     if data is None:

@@ -12,13 +12,18 @@ with int8 M and 64-bit accumulators (n = 5000 products overflow 32 bits), clampe
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from torch import nn
 
 from navhd.export.fixed_point import sin_q14
+
+if TYPE_CHECKING:
+    from navhd.models import DNN
 
 LEAKY_Q15_ONE = 32768
 
@@ -33,7 +38,7 @@ class Int8Layer:
     acc_scale: float  # float value of one accumulator unit
 
 
-def fold_dnn(model: nn.Module) -> list[tuple[np.ndarray, np.ndarray, float]]:
+def fold_dnn(model: DNN) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """(W [out, in], b [out], negative slope or 0 for the last) per Linear, batch norm folded."""
     mods = list(model.layers)
     layers = []
@@ -49,6 +54,10 @@ def fold_dnn(model: nn.Module) -> list[tuple[np.ndarray, np.ndarray, float]]:
         while i < len(mods) and not isinstance(mods[i], nn.Linear):
             m = mods[i]
             if isinstance(m, nn.BatchNorm1d):
+                if (m.weight is None or m.bias is None or m.running_mean is None
+                        or m.running_var is None):
+                    raise ValueError("cannot fold a BatchNorm1d without affine parameters "
+                                     "and running statistics")
                 g = m.weight.detach().double().numpy() / np.sqrt(
                     m.running_var.detach().double().numpy() + m.eps)
                 W = W * g[:, None]
@@ -75,7 +84,7 @@ def _requant_params(real: float) -> tuple[int, int]:
     return mult, shift
 
 
-def quantize_dnn(model: nn.Module, calibration: np.ndarray) -> list[Int8Layer]:
+def quantize_dnn(model: DNN, calibration: np.ndarray) -> list[Int8Layer]:
     """Int8 layers; activation scales from the float activations on `calibration` [N, d]."""
     folded = fold_dnn(model)
     in_scale = 1 / 128
@@ -199,18 +208,19 @@ def reacthd_c_source(model: FixedReactHD, name: str) -> str:
     ])
 
 
-def seeded_baselines(seed: int = 0, d: int = 8, k: int = 4, dnn_hidden=(256, 128, 64),
+def seeded_baselines(seed: int = 0, d: int = 8, k: int = 4,
+                     dnn_hidden: Sequence[int] = (256, 128, 64),
                      reacthd_n: int = 5000) -> tuple[list[Int8Layer], FixedReactHD]:
     """The two baselines at the paper's sizes, from seeded initial weights (instruction counts and
     memory do not depend on the values; the agreement of trained ones is not claimed here)."""
-    from navhd.models import build
+    from navhd.models import DNN, ReactHD
 
     torch.manual_seed(seed)
-    dnn = build("dnn", d=d, k=k, hidden=tuple(dnn_hidden)).eval()
+    dnn = DNN(d=d, k=k, hidden=tuple(dnn_hidden)).eval()
     rng = np.random.default_rng(seed)
     calib = rng.uniform(0, 1, size=(512, d))
     layers = pad_input_width(quantize_dnn(dnn, calib))
-    react = build("reacthd", n=reacthd_n, d=d, k=k)
+    react = ReactHD(n=reacthd_n, d=d, k=k)
     M = rng.normal(0, 1, size=(k, reacthd_n))  # an untrained ReactHD memory is all zeros
     fixed = quantize_reacthd(react.B.numpy(), react.b.numpy(), M)
     return layers, fixed

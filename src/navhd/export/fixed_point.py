@@ -58,13 +58,13 @@ def _lerp_piece(j: int) -> tuple[int, int]:
     target = SIN_AMPLITUDE * np.sin((j + u) * math.pi / SIN_LERP_SIZE) - 0.5
     slope = float(np.mean((u - u.mean()) * (target - target.mean())) / np.var(u))
     v0, dv0 = round(float(target.mean()) - slope * float(u.mean())), round(slope)
-    best = None
+    best_err, best = math.inf, (v0, dv0)
     for v in range(v0 - 2, v0 + 3):
         for dv in range(dv0 - 3, dv0 + 4):
             err = float(np.sum((v + ((f * dv) >> 16) - target) ** 2))
-            if best is None or err < best[0]:
-                best = (err, v, dv)
-    return best[1], best[2]
+            if err < best_err:
+                best_err, best = err, (v, dv)
+    return best
 
 
 def sine_table() -> np.ndarray:

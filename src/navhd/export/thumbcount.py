@@ -15,6 +15,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 FLASH = (0x00000000, 512 * 1024)
 RAM = (0x20000000, 128 * 1024)
@@ -68,6 +69,17 @@ class Count:
     cycles: int
     by_mnemonic: dict[str, int]
     result: int = 0  # r0 on return
+
+
+@dataclass
+class _Run:
+    """The counters of one `ThumbRunner.call`, updated by its code hook."""
+
+    n: int = 0
+    cycles: int = 0
+    skip: set[int] = field(default_factory=set)  # conditional instructions counted at their IT
+    prev: tuple[int, str, str, int] | None = None  # (addr, mnemonic, op_str, size), untimed yet
+    prev_mem: bool = False  # prev was a single load/store (the next one pipelines)
 
 
 _LOADS = ("ldr", "str")
@@ -162,45 +174,45 @@ class ThumbRunner:
             self.uc.mem_write(sp + 4 * i, struct.pack("<I", value & 0xFFFFFFFF))
         self.uc.reg_write(UC_ARM_REG_SP, sp)
         self.uc.reg_write(UC_ARM_REG_LR, RETURN_ADDR | 1)
-        state = {"n": 0, "cycles": 0, "skip": set(), "prev": None, "prev_mem": False}
+        state = _Run()
         by_mnemonic: dict[str, int] = {}
 
         def settle_prev(next_addr: int) -> None:
-            prev = state["prev"]
+            prev = state.prev
             if prev is None:
                 return
             addr, mnem, ops, size = prev
             taken = next_addr != addr + size
-            cyc, mem = _cycles(mnem, ops, taken, state["prev_mem"])
-            state["cycles"] += cyc
-            state["prev_mem"] = mem
-            state["prev"] = None
+            cyc, mem = _cycles(mnem, ops, taken, state.prev_mem)
+            state.cycles += cyc
+            state.prev_mem = mem
+            state.prev = None
 
-        def hook(uc, address, size, _user):
+        def hook(uc: Any, address: int, size: int, _user: object) -> None:
             settle_prev(address)
             if address == RETURN_ADDR:
                 uc.emu_stop()
                 return
-            if address in state["skip"]:
-                state["skip"].discard(address)
+            if address in state.skip:
+                state.skip.discard(address)
                 return
             mnem, ops, isize = self._decode(address)
-            state["n"] += 1
+            state.n += 1
             by_mnemonic[mnem] = by_mnemonic.get(mnem, 0) + 1
             if mnem.startswith("it"):
                 # the IT instruction is followed by len(mnem) - 1 conditional instructions
                 nxt = address + isize
                 for _ in range(len(mnem) - 1):
                     m2, o2, s2 = self._decode(nxt)
-                    state["skip"].add(nxt)
-                    state["n"] += 1
+                    state.skip.add(nxt)
+                    state.n += 1
                     by_mnemonic[m2] = by_mnemonic.get(m2, 0) + 1
-                    state["cycles"] += 1
+                    state.cycles += 1
                     nxt += s2
-                state["cycles"] += 1
+                state.cycles += 1
                 return
-            state["prev"] = (address, mnem, ops, isize)
-            if state["n"] > max_instructions:
+            state.prev = (address, mnem, ops, isize)
+            if state.n > max_instructions:
                 uc.emu_stop()
 
         handle = self.uc.hook_add(UC_HOOK_CODE, hook)
@@ -208,6 +220,6 @@ class ThumbRunner:
             self.uc.emu_start(self.symbol(name) | 1, RETURN_ADDR, count=max_instructions * 2)
         finally:
             self.uc.hook_del(handle)
-        if state["n"] > max_instructions:
+        if state.n > max_instructions:
             raise RuntimeError(f"{name} ran past {max_instructions} instructions")
-        return Count(state["n"], state["cycles"], by_mnemonic, self.uc.reg_read(UC_ARM_REG_R0))
+        return Count(state.n, state.cycles, by_mnemonic, self.uc.reg_read(UC_ARM_REG_R0))

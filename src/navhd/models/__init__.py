@@ -1,8 +1,8 @@
 """The model registry: every policy network shares one interface.
 
-Each model is an `nn.Module` mapping observations `[N, d]` in [0, 1] to scores `[N, k]` (Q-values
-for reinforcement learning, class logits for imitation). `build(name, n=..., d=..., k=...)` makes
-one by the name the CLI and the experiments use.
+Each model is a `Model` (an `nn.Module`, navhd.models.base) mapping observations `[N, d]` in
+[0, 1] to scores `[N, k]` (Q-values for reinforcement learning, class logits for imitation).
+`build(name, n=..., d=..., k=...)` makes one by the name the CLI and the experiments use.
 
 Every model also carries:
 - `name` (its registry name) and `hyper` (every constructor argument, so a checkpoint can rebuild
@@ -19,21 +19,22 @@ Example:
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from typing import Any
 
 from torch import nn
 
+from navhd.models.base import Model
 from navhd.models.dnn import DNN
 from navhd.models.ldc import LDC
 from navhd.models.navhd import NavHD, NavHDNoTrig, NavHDPerm
 from navhd.models.onlinehd import OnlineHDBaseline
 from navhd.models.reacthd import ReactHD
 
-__all__ = ["DNN", "LDC", "MODELS", "NavHD", "NavHDNoTrig", "NavHDPerm", "OnlineHDBaseline",
-           "ReactHD", "build", "rl_models"]
+__all__ = ["DNN", "LDC", "MODELS", "Model", "NavHD", "NavHDNoTrig", "NavHDPerm",
+           "OnlineHDBaseline", "ReactHD", "build", "rl_models"]
 
 # registry name -> (class, defaults that differ from the class's own)
-MODELS: dict[str, tuple[Callable[..., nn.Module], dict]] = {
+MODELS: dict[str, tuple[type[Model], dict[str, Any]]] = {
     "navhd": (NavHD, {}),
     "navhd-notrig": (NavHDNoTrig, {}),
     "navhd-perm": (NavHDPerm, {}),
@@ -46,7 +47,7 @@ MODELS: dict[str, tuple[Callable[..., nn.Module], dict]] = {
 }
 
 
-def build(name: str, **hyper) -> nn.Module:
+def build(name: str, **hyper: Any) -> Model:
     """Make a model by registry name.
 
     Args:
@@ -69,7 +70,7 @@ def build(name: str, **hyper) -> nn.Module:
 
 def rl_models() -> list[str]:
     """Registry names the DQN trainer accepts."""
-    return sorted(name for name, (cls, _) in MODELS.items() if getattr(cls, "supports_rl", True))
+    return sorted(name for name, (cls, _) in MODELS.items() if cls.supports_rl)
 
 
 def param_count(model: nn.Module) -> int:

@@ -6,8 +6,10 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from navhd.models.base import Model
 
-class DNN(nn.Module):
+
+class DNN(Model):
     """A multilayer perceptron: hidden sizes 256/128/64 (four Linear layers), batch norm and
     dropout between layers, LeakyReLU activations. `dnn-qual` adds a 512 layer in front.
 

@@ -7,8 +7,10 @@ import math
 import torch
 from torch import nn
 
+from navhd.models.base import Model
 
-class LDC(nn.Module):
+
+class LDC(Model):
     """LDC: h = sum_i F_i * V(s_i) / sqrt(d), scores = C h.
 
     V is a small network shared by all sensors mapping one value in [0, 1] to a value

@@ -6,8 +6,10 @@ import math
 import torch
 from torch import nn
 
+from navhd.models.base import Model
 
-class NavHD(nn.Module):
+
+class NavHD(Model):
     """The NavHD classifier: a learned trigonometric HD encoder and an action memory.
 
     Equations (1)-(4):
@@ -86,8 +88,7 @@ class NavHDPerm(NavHD):
 
     def encode(self, s: torch.Tensor) -> torch.Tensor:
         frames = s.reshape(s.shape[0], self.history, self.d)
-        h = None
-        for j in range(self.history):
-            hj = torch.roll(super().encode(frames[:, j]), shifts=j, dims=1)
-            h = hj if h is None else h * hj
+        h = super().encode(frames[:, 0])
+        for j in range(1, self.history):
+            h = h * torch.roll(super().encode(frames[:, j]), shifts=j, dims=1)
         return h

@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 import torch
-from torch import nn
 from torch.nn import functional as F
 
+from navhd.models.base import Model
 
-class OnlineHDBaseline(nn.Module):
+
+class OnlineHDBaseline(Model):
     """torchhd's `OnlineHD` classifier behind the registry interface (imitation only).
 
     A fixed sinusoid random-projection encoder and class prototypes; scores are cosine

@@ -4,10 +4,11 @@ from __future__ import annotations
 import math
 
 import torch
-from torch import nn
+
+from navhd.models.base import Model
 
 
-class ReactHD(nn.Module):
+class ReactHD(Model):
     """ReactHD / QHD-style HD Q-learner.
 
     h = cos(B s + b), B ~ N(0, sigma^2), b ~ U[0, 2 pi] (both fixed); scores = M h. The action
@@ -27,6 +28,10 @@ class ReactHD(nn.Module):
 
     history = 1
     gradient_free = True
+    # buffers (register_buffer), declared for the type checker
+    B: torch.Tensor
+    b: torch.Tensor
+    M: torch.Tensor
 
     def __init__(
         self, n: int = 5000, d: int = 8, k: int = 4, sigma: float = 1.0, hd_lr: float = 0.5

@@ -26,6 +26,7 @@ from navhd.wire.messages import (
     RangeArray,
     Stamp,
     Telemetry,
+    WireMessage,
 )
 from navhd.wire.status import Status, WireError
 
@@ -43,6 +44,7 @@ __all__ = [
     "Status",
     "Telemetry",
     "WireError",
+    "WireMessage",
     "cobs_decode",
     "cobs_encode",
     "encode_frame",

@@ -10,7 +10,7 @@ import zlib
 from collections import Counter
 from dataclasses import dataclass
 
-from navhd.wire.messages import MAX_PAYLOAD, MESSAGES
+from navhd.wire.messages import MAX_PAYLOAD, MESSAGES, WireMessage
 from navhd.wire.status import Status, WireError
 
 HEADER = 4
@@ -58,7 +58,7 @@ def cobs_decode(data: bytes) -> bytes:
     return bytes(out)
 
 
-def encode_frame(msg_type: int, seq: int, fields: object) -> bytes:
+def encode_frame(msg_type: int, seq: int, fields: WireMessage) -> bytes:
     """One complete wire frame (delimiter included).
 
     Args:
@@ -78,7 +78,7 @@ def encode_frame(msg_type: int, seq: int, fields: object) -> bytes:
     return cobs_encode(body + struct.pack("<I", zlib.crc32(body))) + b"\x00"
 
 
-def parse_frame(block: bytes) -> tuple[int, int, object]:
+def parse_frame(block: bytes) -> tuple[int, int, WireMessage]:
     """Parse one frame (COBS block without its delimiter) -> (type, seq, fields).
 
     Checks, in the firmware's order: COBS, minimum size, CRC, length field, type, payload.
@@ -110,7 +110,7 @@ class Frame:
 
     msg_type: int
     seq: int
-    fields: object
+    fields: WireMessage
 
 
 @dataclass(frozen=True)

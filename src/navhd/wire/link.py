@@ -12,6 +12,7 @@ from collections import deque
 from collections.abc import Callable
 
 from navhd.wire.framing import Frame, FrameDecoder, FrameErrorReport, encode_frame
+from navhd.wire.messages import WireMessage
 
 
 class FrameLink:
@@ -59,7 +60,7 @@ class FrameLink:
     def close(self) -> None:
         pass
 
-    def send(self, msg: object) -> int:
+    def send(self, msg: WireMessage) -> int:
         """Send one message; returns the sequence number used."""
         seq = self.seq
         self._write(encode_frame(msg.TYPE_ID, seq, msg))

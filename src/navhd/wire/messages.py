@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import ClassVar, TypeAlias
 
 from navhd.wire.status import Status, WireError
 
@@ -303,7 +303,10 @@ class ModelChunk:
         return msg
 
 
-MESSAGES: dict[int, type] = {
+WireMessage: TypeAlias = Hello | RangeArray | Action | Telemetry | ModelChunk
+"""Any message the serial link carries."""
+
+MESSAGES: dict[int, type[WireMessage]] = {
     1: Hello,
     2: RangeArray,
     3: Action,

@@ -403,7 +403,7 @@ def gen_python(msgs: list[Message]) -> str:
         "",
         "import struct",
         "from dataclasses import dataclass, field",
-        "from typing import ClassVar",
+        "from typing import ClassVar, TypeAlias",
         "",
         "from navhd.wire.status import Status, WireError",
         "",
@@ -531,7 +531,9 @@ def gen_python(msgs: list[Message]) -> str:
         )
         out.append("        return msg")
         out.append("")
-    out += ["", "MESSAGES: dict[int, type] = {"]
+    out += ["", "WireMessage: TypeAlias = " + " | ".join(m.name for m in msgs)]
+    out += ['"""Any message the serial link carries."""', ""]
+    out += ["MESSAGES: dict[int, type[WireMessage]] = {"]
     for m in msgs:
         out.append(f"    {m.type_id}: {m.name},")
     out += ["}", ""]

@@ -22,6 +22,7 @@ from navhd.wire.messages import (
     RangeArray,
     Stamp,
     Telemetry,
+    WireMessage,
 )
 from navhd.wire.status import Status
 
@@ -36,7 +37,7 @@ _SNAKE = {
 _NONZERO = struct.unpack("<f", bytes([0x19, 0x04, 0x9E, 0x3F]))[0]
 
 
-def valid_vectors() -> list[tuple[str, int, object]]:
+def valid_vectors() -> list[tuple[str, int, WireMessage]]:
     """(name, seq, message) for every golden frame: empty, typical, maximal, special values."""
     inf, nan = math.inf, math.nan
     return [
@@ -108,10 +109,12 @@ def _c_value(value: object) -> str:
         return f"{{{value.sec}, {value.nanosec}u}}"
     if isinstance(value, float):
         return _c_float(value)
-    return str(value) + ("u" if value >= 0 else "")
+    if isinstance(value, int):
+        return str(value) + ("u" if value >= 0 else "")
+    raise TypeError(f"no C literal for {value!r}")
 
 
-def _c_msg(msg: object) -> str:
+def _c_msg(msg: WireMessage) -> str:
     parts = []
     for f in dc_fields(msg):
         value = getattr(msg, f.name)
