@@ -1,9 +1,7 @@
 """navhd export: the fixed-point reference, the blob, the header, the CLI, the baselines."""
 from __future__ import annotations
 
-import json
 import math
-import re
 import zlib
 
 import numpy as np
