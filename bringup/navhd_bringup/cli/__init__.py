@@ -20,6 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bringup": ("navhd_bringup.cli.bringup", "start a scenario's nodes as separate processes"),
     "record": ("navhd_bringup.cli.record", "record a demonstrator or teleop dataset to rosbag2"),
     "demo": ("navhd_bringup.cli.demo", "the main job: closed-loop sim + policy run, bag, summary"),
+    "keys": ("navhd_bringup.cli.keys", "model signing keys and the zenoh link's certificates"),
 }
 
 

@@ -1,0 +1,99 @@
+"""`navhd keys`: the workspace's secrets.
+
+    navhd keys generate [--dir .navhd/keys]       the Ed25519 pair that signs models
+    navhd keys zenoh [--out .navhd/zenoh] [--host 127.0.0.1] [--port 7447] [--robot NAME]
+                                                  the zenoh link's CA, certificates, passwords
+                                                  and the router's / clients' configs
+
+Both default to folders under the current directory (the workspace root); `.navhd/` is git-
+ignored. Nothing is overwritten unless --force is given. docs/SECURITY.md says which file goes
+to which host.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+DEFAULT_KEYS_DIR = Path(".navhd") / "keys"
+DEFAULT_ZENOH_DIR = Path(".navhd") / "zenoh"
+TEMPLATES_CHECKOUT = Path(__file__).resolve().parents[2] / "zenoh"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+
+    gen = sub.add_parser("generate", help="the Ed25519 key pair that signs models")
+    gen.add_argument("--dir", type=Path, default=DEFAULT_KEYS_DIR,
+                     help=f"folder for <name>.key (0600) and <name>.pub "
+                          f"(default {DEFAULT_KEYS_DIR})")
+    gen.add_argument("--name", default="navhd_signing", help="file name stem")
+    gen.add_argument("--force", action="store_true", help="replace an existing pair")
+
+    z = sub.add_parser("zenoh", help="the zenoh link's CA, certificates, passwords and configs")
+    z.add_argument("--out", type=Path, default=DEFAULT_ZENOH_DIR,
+                   help=f"folder to write into (default {DEFAULT_ZENOH_DIR})")
+    z.add_argument("--host", default="127.0.0.1",
+                   help="the router's address: it listens there and its certificate names it "
+                        "(default 127.0.0.1: this host only)")
+    z.add_argument("--port", type=int, default=7447)
+    z.add_argument("--robot", default="*",
+                   help="the one robot name the ACL allows (default *: any robot)")
+    z.add_argument("--days", type=int, default=365, help="validity of the certificates")
+    z.add_argument("--deploy-dir", type=Path, default=None,
+                   help="the folder the configs name for the files, when they are copied there "
+                        "(e.g. /etc/navhd/zenoh); default: --out")
+    z.add_argument("--templates", type=Path, default=None,
+                   help="folder of router/bridge/operator/viewer.json5 "
+                        "(default: the shipped ones)")
+    z.add_argument("--force", action="store_true", help="replace an existing set")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        if args.action == "generate":
+            return _generate(args)
+        return _zenoh(args)
+    except (FileExistsError, ValueError, OSError) as exc:
+        print(f"navhd keys {args.action}: {exc}", file=sys.stderr)
+        return 2
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from navhd.security.signing import Signer, generate_keypair
+
+    key, pub = generate_keypair(args.dir, args.name, overwrite=args.force)
+    kid = Signer.from_file(key).key_id
+    print(json.dumps({"private_key": str(key), "public_key": str(pub), "key_id": kid}))
+    return 0
+
+
+def _zenoh(args: argparse.Namespace) -> int:
+    from navhd.security.zenoh_tls import make_zenoh_link
+
+    link = make_zenoh_link(args.out, args.templates or templates_dir(), host=args.host,
+                           port=args.port, robot=args.robot, deploy_dir=args.deploy_dir,
+                           days=args.days, overwrite=args.force)
+    print(json.dumps({
+        "folder": str(link.folder),
+        "endpoint": link.endpoint,
+        "ca": str(link.ca.cert),
+        "configs": {name: str(path) for name, path in link.configs.items()},
+        "users_file": str(link.users_file),
+    }))
+    return 0
+
+
+def templates_dir() -> Path:
+    """The shipped JSON5 templates: the package share (installed) or this checkout."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        installed = Path(get_package_share_directory("navhd_bringup")) / "zenoh"
+        if (installed / "router.json5").is_file():
+            return installed
+    except (ImportError, LookupError, OSError):
+        pass
+    return TEMPLATES_CHECKOUT
