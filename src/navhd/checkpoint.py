@@ -133,6 +133,10 @@ def save_checkpoint(path: str | os.PathLike, **kwargs: Any) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        # mkstemp makes the file 0600; a checkpoint is not a secret: rw-r--r-- less the umask
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -149,8 +153,69 @@ def save_checkpoint(path: str | os.PathLike, **kwargs: Any) -> str:
     return data[20:52].hex()
 
 
-def checkpoint_from_bytes(data: bytes, *, source: str = "checkpoint") -> Checkpoint:
-    """Parse and verify checkpoint bytes. Raises CheckpointError naming what is wrong."""
+def validate_payload(payload: Any, source: str = "checkpoint", expect_d: int | None = None
+                     ) -> None:
+    """Everything a model is built from, checked before anything is built or allocated.
+
+    Field types; the model name; its hyperparameters (keys, types, bounds: `models.limits`);
+    the sensor layout (valid, as many sensors as `d`, and `expect_d` when the caller runs one);
+    every tensor of the state dict present, a tensor, finite, of the shape the model would have
+    (computed from the hyperparameters, nothing built). Raises CheckpointError naming the problem.
+    """
+    from navhd.layout import SensorLayout
+    from navhd.models import MODELS
+    from navhd.models.limits import HyperError, check_hyper, expected_shapes
+
+    fields: dict[str, type | tuple[type, ...]] = {
+        "model_name": str, "hyper": dict, "layout": (dict, type(None)), "state_dict": dict}
+    if not isinstance(payload, dict) or not set(fields) <= set(payload):
+        raise CheckpointError(f"{source}: payload lacks fields {sorted(fields)}")
+    for key, kind in fields.items():
+        if not isinstance(payload[key], kind):
+            raise CheckpointError(f"{source}: {key} is a {type(payload[key]).__name__}")
+    for key in ("optimizer_state", "trainer_state", "extra"):
+        if payload.get(key) is not None and not isinstance(payload[key], dict):
+            raise CheckpointError(f"{source}: {key} is a {type(payload[key]).__name__}")
+    name = payload["model_name"]
+    if name not in MODELS:
+        raise CheckpointError(f"{source}: unknown model {name!r} (known: {', '.join(MODELS)})")
+    cls, defaults = MODELS[name]
+    try:
+        merged = check_hyper(cls, defaults, payload["hyper"])
+    except HyperError as exc:
+        raise CheckpointError(f"{source}: model {name!r}: {exc}") from None
+    d = merged.get("d")
+    if expect_d is not None and d != expect_d:
+        raise CheckpointError(f"{source}: the model takes {d} sensors, this robot has {expect_d}")
+    if payload["layout"] is not None:
+        try:
+            layout = SensorLayout.from_dict(payload["layout"])
+        except (ValueError, TypeError) as exc:
+            raise CheckpointError(f"{source}: invalid sensor layout: {exc}") from None
+        if len(layout) != d:
+            raise CheckpointError(f"{source}: the layout has {len(layout)} sensors, "
+                                  f"the model takes d = {d}")
+    state = payload["state_dict"]
+    want = expected_shapes(cls, merged)
+    if set(state) != set(want):
+        raise CheckpointError(f"{source}: shape mismatch: parameters missing "
+                              f"{sorted(set(want) - set(state))}, unexpected "
+                              f"{sorted(set(state) - set(want))}")
+    for key, shape in want.items():
+        t = state[key]
+        if not isinstance(t, torch.Tensor):
+            raise CheckpointError(f"{source}: {key!r} is a {type(t).__name__}, not a tensor")
+        if tuple(t.shape) != shape:
+            raise CheckpointError(f"{source}: shape mismatch for {key!r}: checkpoint "
+                                  f"{list(t.shape)}, model {list(shape)}")
+        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            raise CheckpointError(f"{source}: {key!r} holds NaN or infinite values")
+
+
+def checkpoint_from_bytes(data: bytes, *, source: str = "checkpoint",
+                          expect_d: int | None = None) -> Checkpoint:
+    """Parse and verify checkpoint bytes (`validate_payload`): CheckpointError names what is
+    wrong. `expect_d`: the number of sensors the caller's robot has, if it runs one."""
     data = bytes(data)
     if len(data) < _HEADER.size:
         if not MAGIC.startswith(data[:8]) or len(data) == 0:
@@ -176,15 +241,7 @@ def checkpoint_from_bytes(data: bytes, *, source: str = "checkpoint") -> Checkpo
         payload = torch.load(io.BytesIO(body), weights_only=True, map_location="cpu")
     except Exception as exc:  # the checksum matched, so this is a writer bug, not corruption
         raise CheckpointError(f"{source}: payload does not unpickle: {exc}") from None
-    required = {"model_name", "hyper", "layout", "state_dict"}
-    if not isinstance(payload, dict) or not required <= set(payload):
-        raise CheckpointError(f"{source}: payload lacks fields {sorted(required)}")
-    from navhd.models import MODELS
-
-    if payload["model_name"] not in MODELS:
-        raise CheckpointError(
-            f"{source}: unknown model {payload['model_name']!r} (known: {', '.join(MODELS)})"
-        )
+    validate_payload(payload, source, expect_d)
     return Checkpoint(
         format_version=version,
         model_name=payload["model_name"],
@@ -200,13 +257,14 @@ def checkpoint_from_bytes(data: bytes, *, source: str = "checkpoint") -> Checkpo
 
 def load_checkpoint(
     path_or_bytes: str | os.PathLike | bytes | bytearray | memoryview,
+    expect_d: int | None = None,
 ) -> Checkpoint:
     """Load a checkpoint from a path or from bytes (e.g. a ModelUpdate's data)."""
     if isinstance(path_or_bytes, (bytes, bytearray, memoryview)):
-        return checkpoint_from_bytes(bytes(path_or_bytes))
+        return checkpoint_from_bytes(bytes(path_or_bytes), expect_d=expect_d)
     path = Path(path_or_bytes)
     try:
         data = path.read_bytes()
     except OSError as exc:
         raise CheckpointError(f"{path}: cannot read: {exc.strerror}") from None
-    return checkpoint_from_bytes(data, source=str(path))
+    return checkpoint_from_bytes(data, source=str(path), expect_d=expect_d)

@@ -15,13 +15,13 @@ from navhd.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from navhd.layout import default_layout
 from navhd.learn.data import TransitionArrays
 from navhd.learn.dqn import DQNConfig, DQNTrainer
 from navhd.models import build
 from navhd.policy import Policy
 
-LAYOUT = {"sensors": [{"frame_id": "sonar_0", "x": 0.05, "y": 0.0, "yaw": 0.0,
-                       "field_of_view": 0.5, "min_range": 0.02, "max_range": 2.0}]}
+LAYOUT = default_layout().to_dict()  # eight sonars, as the models' default d = 8
 
 
 def _bytes(name: str = "navhd", **hyper) -> bytes:
