@@ -22,20 +22,33 @@ import math
 import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Range
 
 from navhd.layout import load_layout
 from navhd.ros import interface as ri
+from navhd.ros.params import Param, declare
 from navhd_msgs.msg import Action, RangeArray, SensorLayout, Transition
 from navhd_sim.env import MicrobotEnv
+from navhd_sim.profiles import PROFILES
+
+PARAMS = (
+    Param("profile", "nominal", "navhd_sim profile", choices=tuple(PROFILES)),
+    Param("seed", 0, "seed of the first episode; the next ones follow from it", low=0),
+    Param("time_scale", 1.0, "sim seconds per wall second", low=0.0, low_exclusive=True),
+    Param("per_sensor_topics", True, "also publish each sensor on range/<frame_id>"),
+    Param("layout_file", "", "YAML sensor layout; '' = the default eight sonars"),
+    Param("action_timeout", 1.0, "sim s without a command before the robot stops", low=0.0),
+    Param("max_episodes", 0, "stop stepping after this many episodes (0 = never)", low=0),
+    Param("base_frame", "base_link", "frame of the robot", required=True),
+    Param("odom_frame", "odom", "frame of the arena (its corner is the origin)", required=True),
+)
 
 
 class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("sim_node")
-        p = self._declare_parameters()
+        p = declare(self, PARAMS)
         layout = load_layout(p["layout_file"]) if p["layout_file"] else None
         self.env = MicrobotEnv(p["profile"], layout=layout)
         self.layout = self.env.layout
@@ -82,26 +95,6 @@ class SimNode(Node):
             f"profile {p['profile']}, {len(self.layout)} sensors, {1 / self.dt:.1f} Hz sim rate "
             f"x{p['time_scale']}, seed {p['seed']}"
         )
-
-    def _declare_parameters(self) -> dict:
-        specs = {
-            "profile": ("nominal", "navhd_sim profile (nominal | field)"),
-            "seed": (0, "seed of the first episode; the next ones follow from it"),
-            "time_scale": (1.0, "sim seconds per wall second"),
-            "per_sensor_topics": (True, "also publish each sensor on range/<frame_id>"),
-            "layout_file": ("", "YAML sensor layout; '' = the default eight sonars"),
-            "action_timeout": (1.0, "sim s without a command before the robot stops"),
-            "max_episodes": (0, "stop stepping after this many episodes (0 = never)"),
-            "base_frame": ("base_link", "frame of the robot"),
-            "odom_frame": ("odom", "frame of the arena (its corner is the origin)"),
-        }
-        values = {}
-        for name, (default, doc) in specs.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=doc))
-            values[name] = self.get_parameter(name).value
-        if not values["time_scale"] > 0:
-            raise ValueError(f"time_scale must be > 0, got {values['time_scale']}")
-        return values
 
     # --- commands ---------------------------------------------------------------------------
     def on_action(self, msg: Action) -> None:

@@ -16,29 +16,31 @@ logged once per run of bad frames; frames before a layout arrived are counted an
 from __future__ import annotations
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from navhd.demonstrator import ScriptedDemonstrator
 from navhd.layout import SensorLayout as Layout
 from navhd.ros import interface as ri
+from navhd.ros.params import Param, declare
 from navhd_msgs.msg import Action, RangeArray, SensorLayout, Transition
 
 NAN_SCORES = [float("nan")] * Action.NUM_ACTIONS
+
+# The ScriptedDemonstrator's rules, passed to it by name.
+PARAMS = (
+    Param("danger", 0.4, "m; turn when anything ahead is nearer", low=0.0, low_exclusive=True),
+    Param("clear", 0.6, "m; end that turn once everything ahead is farther", low=0.0,
+          low_exclusive=True),
+    Param("reach", 1.0, "m; readings nearer than this push the robot away", low=0.0,
+          low_exclusive=True),
+    Param("steer_threshold", 0.2, "veer when the push from one side exceeds this", low=0.0),
+)
 
 
 class DemonstratorNode(Node):
     def __init__(self) -> None:
         super().__init__("demonstrator_node")
-        self.rules = {}
-        for name, default, doc in (
-            ("danger", 0.4, "m; turn when anything ahead is nearer"),
-            ("clear", 0.6, "m; end that turn once everything ahead is farther"),
-            ("reach", 1.0, "m; readings nearer than this push the robot away"),
-            ("steer_threshold", 0.2, "veer when the push from one side exceeds this"),
-        ):
-            self.declare_parameter(name, default, ParameterDescriptor(description=doc))
-            self.rules[name] = float(self.get_parameter(name).value)
+        self.rules = declare(self, PARAMS)
         self.layout: Layout | None = None
         self.demonstrator: ScriptedDemonstrator | None = None
         self.waiting_frames = 0

@@ -21,7 +21,6 @@ import zlib
 import numpy as np
 import torch
 from geometry_msgs.msg import Twist
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Range
 
@@ -32,9 +31,24 @@ from navhd.layout import SensorLayout as Layout
 from navhd.policy import Policy
 from navhd.range_sync import RangeSync
 from navhd.ros import interface as ri
+from navhd.ros.params import Param, declare
 from navhd_msgs.msg import Action, ModelUpdate, RangeArray, SensorLayout
 
 NAN_SCORES = [float("nan")] * Action.NUM_ACTIONS
+
+PARAMS = (
+    Param("model", "", "path of the navhd checkpoint (model.pt) to run", required=True),
+    Param("timeout", 0.5, "s without a sensor frame before the fail-safe STOP", low=0.0,
+          low_exclusive=True),
+    Param("max_unknown", 2, "NaN / invalid sensors a frame may hold and still be used", low=0),
+    Param("epsilon", 0.0, "probability of a uniformly random action (online exploration)",
+          low=0.0, high=1.0),
+    Param("seed", 0, "seed of the exploration random generator", low=0),
+    Param("input", "range_array", "'range_array', or 'ranges' (one sensor_msgs/Range per sensor)",
+          choices=("range_array", "ranges")),
+    Param("sync_window", 0.25, "s; how far apart per-sensor readings of one frame may be",
+          low=0.0, low_exclusive=True),
+)
 
 
 class PolicyNode(Node):
@@ -42,7 +56,7 @@ class PolicyNode(Node):
         super().__init__("policy_node", start_parameter_services=False)
         # One frame is a [1, d] forward pass: thread fan-out only adds wake-up latency.
         torch.set_num_threads(1)
-        p = self._declare_parameters()
+        p = declare(self, PARAMS)
         self.policy = self._load(p["model"])
         self.layout = self._checkpoint_layout(self.policy)
         self.guard = FrameGuard(self.layout, max_unknown=p["max_unknown"])
@@ -58,16 +72,12 @@ class PolicyNode(Node):
             self.create_subscription(
                 RangeArray, ri.RANGE_ARRAY, self.on_range_array, ri.SENSOR_QOS
             )
-        elif p["input"] == "ranges":
+        else:  # "ranges"
             self.sync = RangeSync(self.layout.frame_ids, p["sync_window"])
             for fid in self.layout.frame_ids:
                 self.create_subscription(
                     Range, ri.range_topic(fid), lambda m, f=fid: self.on_range(f, m), ri.SENSOR_QOS
                 )
-        else:
-            raise ValueError(
-                f"parameter input must be 'range_array' or 'ranges', got {p['input']!r}"
-            )
         self.create_subscription(SensorLayout, ri.SENSOR_LAYOUT, self.on_layout, ri.LATCHED_QOS)
         self.create_subscription(
             ModelUpdate, ri.MODEL_UPDATE, self.on_model_update, ri.LATCHED_QOS
@@ -77,27 +87,6 @@ class PolicyNode(Node):
             f"model {self.policy.model_name} v{self.policy.version} ({len(self.layout)} sensors), "
             f"input {p['input']}, timeout {p['timeout']} s, epsilon {self.epsilon}"
         )
-
-    def _declare_parameters(self) -> dict:
-        specs = {
-            "model": ("", "path of the navhd checkpoint (model.pt) to run"),
-            "timeout": (0.5, "s without a sensor frame before the fail-safe STOP"),
-            "max_unknown": (2, "NaN / invalid sensors a frame may hold and still be used"),
-            "epsilon": (0.0, "probability of a uniformly random action (online exploration)"),
-            "seed": (0, "seed of the exploration random generator"),
-            "input": (
-                "range_array",
-                "'range_array' or 'ranges' (one sensor_msgs/Range per sensor)",
-            ),
-            "sync_window": (0.25, "s; how far apart per-sensor readings of one frame may be"),
-        }
-        values = {}
-        for name, (default, doc) in specs.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=doc))
-            values[name] = self.get_parameter(name).value
-        if not values["model"]:
-            raise ValueError("parameter 'model' (a checkpoint path) is required")
-        return values
 
     @staticmethod
     def _load(source: str | bytes, version: int | None = None) -> Policy:

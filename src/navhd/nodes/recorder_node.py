@@ -21,15 +21,26 @@ import fnmatch
 import importlib
 from pathlib import Path
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from navhd.recorder import BagRecorder, RecorderError
 from navhd.ros import interface as ri
+from navhd.ros.params import Param, declare
 
 RECORD_DEPTH = 100  # a recorder must not drop messages while the disk is slow
 STATUS_PERIOD = 5.0  # s between progress lines
+
+PARAMS = (
+    Param("topics", ("range_array", "action", "sensor_layout"),
+          "topic names or fnmatch patterns to record", required=True),
+    Param("output", "", "bag folder to create (must not exist); '' = navhd_bag_<UTC time>"),
+    Param("storage", "mcap", "bag storage plugin", choices=("mcap", "sqlite3")),
+    Param("discovery_period", 0.5, "s between checks of the graph for new topics", low=0.0,
+          low_exclusive=True),
+    Param("flush_interval", 1.0,
+          "s between flushes to disk (bounds what a SIGKILL loses); 0 = on close only", low=0.0),
+)
 
 
 def message_class(type_name: str):
@@ -52,7 +63,10 @@ def subscription_qos(publisher_qos: list[QoSProfile]) -> QoSProfile:
 class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__("recorder_node")
-        p = self._declare_parameters()
+        p = declare(self, PARAMS)
+        if not p["output"]:
+            stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d_%H%M%S")
+            p["output"] = f"navhd_bag_{stamp}"
         self.patterns = [self.resolve_pattern(t) for t in p["topics"]]
         if Path(p["output"]).exists():
             raise ValueError(f"output {p['output']} exists; a recorder only creates new bags")
@@ -68,27 +82,6 @@ class RecorderNode(Node):
         self.get_logger().info(
             f"recording {self.patterns} to {self.bag.path} ({p['storage']})")
         self.discover()
-
-    def _declare_parameters(self) -> dict:
-        stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d_%H%M%S")
-        specs = {
-            "topics": (["range_array", "action", "sensor_layout"],
-                       "topic names or fnmatch patterns to record"),
-            "output": (f"navhd_bag_{stamp}", "bag folder to create (must not exist)"),
-            "storage": ("mcap", "'mcap' or 'sqlite3'"),
-            "discovery_period": (0.5, "s between checks of the graph for new topics"),
-            "flush_interval": (1.0, "s between flushes to disk (bounds what a SIGKILL loses)"),
-        }
-        values = {}
-        for name, (default, doc) in specs.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=doc))
-            values[name] = self.get_parameter(name).value
-        if not values["topics"]:
-            raise ValueError("parameter 'topics' is empty: nothing to record")
-        if values["storage"] not in ("mcap", "sqlite3"):
-            raise ValueError(f"parameter storage must be 'mcap' or 'sqlite3', "
-                             f"got {values['storage']!r}")
-        return values
 
     def resolve_pattern(self, pattern: str) -> str:
         """Namespace-resolve a topic name that may hold fnmatch wildcards ('range/*')."""

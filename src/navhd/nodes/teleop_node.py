@@ -7,7 +7,8 @@ Publishes:
                                             on every key, and the action in force at `rate` Hz
                                             (the robot's watchdog stops it when the link is quiet)
 It starts in STOP, sends STOP when it quits, and puts the terminal back as it found it however it
-ends. With stdin not a terminal (piped, in the background) it refuses to start: exit status 2.
+ends. With stdin not a terminal (piped, in the background) it refuses to start: exit status 2,
+as with a bad parameter.
 """
 from __future__ import annotations
 
@@ -19,12 +20,12 @@ import time
 import tty
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from navhd.actions import ACTION_NAMES
 from navhd.ros import interface as ri
+from navhd.ros.params import Param, ParameterError, declare
 from navhd_msgs.msg import Action
 
 QUIT = -1
@@ -39,6 +40,11 @@ NAMES = dict(enumerate(ACTION_NAMES))
 HELP = ("teleop: w/Up forward, a/Left forward-left, d/Right forward-right, "
         "s/Down/space stop, q quit")
 NAN_SCORES = [float("nan")] * Action.NUM_ACTIONS
+
+PARAMS = (
+    Param("rate", 10.0, "Hz at which the action in force is repeated", low=0.0,
+          low_exclusive=True),
+)
 
 
 def parse_keys(data: str) -> list[int]:
@@ -90,11 +96,7 @@ class Terminal:
 class TeleopNode(Node):
     def __init__(self, terminal: Terminal) -> None:
         super().__init__("teleop_node")
-        self.declare_parameter("rate", 10.0, ParameterDescriptor(
-            description="Hz at which the action in force is repeated"))
-        rate = float(self.get_parameter("rate").value)
-        if not rate > 0:
-            raise ValueError(f"parameter rate must be > 0 Hz, got {rate}")
+        rate = declare(self, PARAMS)["rate"]
         self.terminal = terminal
         self.action = Action.STOP
         self.quit = False
@@ -129,6 +131,7 @@ def main(args=None) -> int:
         return 2
     rclpy.init(args=args)
     node = None
+    status = 0
     try:
         with Terminal(fd) as terminal:
             node = TeleopNode(terminal)
@@ -139,11 +142,14 @@ def main(args=None) -> int:
                 time.sleep(0.2)  # let the reliable STOP reach its subscribers before we vanish
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except ParameterError as exc:  # as ri.spin_node reports it
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        status = 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return status
 
 
 if __name__ == "__main__":

@@ -7,8 +7,11 @@ it does need rclpy: the simulator core never imports it.
 
 from __future__ import annotations
 
+import ctypes
+import os
 import sys
 from collections.abc import Callable
+from typing import NoReturn
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -90,7 +93,8 @@ def spin_node(make_node: Callable[[], Node], args: list[str] | None = None) -> N
     stopping, not a failure. A bad parameter (ParameterError) is the user's to fix, not a bug: it
     is printed as its one line on stderr and the process exits with status 2 (as a bad command
     line would). Any other error while the context is still up (a missing checkpoint) propagates,
-    so the process exits non-zero with the traceback.
+    so the process exits non-zero with the traceback. Otherwise the process ends as soon as rclpy
+    is shut down (`exit_now`).
     """
     rclpy.init(args=args)
     node = None
@@ -110,5 +114,21 @@ def spin_node(make_node: Callable[[], Node], args: list[str] | None = None) -> N
             node.destroy_node()
         rclpy.try_shutdown()
     if bad_parameter is not None:
-        print(f"error: {bad_parameter}", file=sys.stderr, flush=True)
-        sys.exit(2)
+        print(f"error: {bad_parameter}", file=sys.stderr)
+    exit_now(0 if bad_parameter is None else 2)
+
+
+def exit_now(status: int) -> NoReturn:
+    """End the process with `status` at once, its output flushed, skipping interpreter teardown.
+
+    Why: the interpreter's exit runs the C++ static destructors, and libtorch's, once torch.optim
+    has run (learner_node), took 3 s on a loaded 2-core machine and at times more than 7 s (gdb:
+    `TorchLibraryInit::~TorchLibraryInit`). That is past the 5 s that the runner and ros2 launch
+    grant after SIGINT, so a learner that had stopped cleanly was SIGKILLed and its scenario
+    reported a failure. Nothing of ours needs that teardown: the nodes close their files, links
+    and sessions in destroy_node.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    ctypes.CDLL(None).fflush(None)  # C stdio too (rcutils' console log)
+    os._exit(status)
