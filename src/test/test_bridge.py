@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 import zlib
 
 import numpy as np
@@ -106,20 +105,28 @@ def test_stamp_map_gives_an_action_its_frame_host_stamp():
 
 # --- the link over a pty --------------------------------------------------------------------
 class Recorder:
+    """The link's events in order; `wait` blocks on a condition notified at each one."""
+
     def __init__(self) -> None:
-        self.lock = threading.Lock()
+        self.cond = threading.Condition()  # an RLock: predicates may call `of`
         self.log: list[tuple[str, object]] = []
 
     def __call__(self, kind: str):
         def keep(x) -> None:
-            with self.lock:
+            with self.cond:
                 self.log.append((kind, x))
+                self.cond.notify_all()
 
         return keep
 
     def of(self, kind: str) -> list:
-        with self.lock:
+        with self.cond:
             return [x for k, x in self.log if k == kind]
+
+    def wait(self, predicate, timeout: float = 5.0, what: str = "") -> None:
+        with self.cond:
+            if not self.cond.wait_for(predicate, timeout):
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
     def events(self) -> LinkEvents:
         return LinkEvents(
@@ -133,13 +140,13 @@ class Recorder:
         )
 
 
-def wait(predicate, timeout: float = 5.0, what: str = "") -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out waiting for {what}")
+def more_attempts(link: BridgeLink, n: int, timeout: float = 5.0) -> None:
+    """Wait until the link has started `n` more connections than now: the `n - 1` before the
+    last one have failed and been reported, or not, by then."""
+    target = link.stats.connect_attempts + n
+    assert link.wait_for(lambda: link.stats.connect_attempts >= target, timeout), (
+        f"{link.stats.connect_attempts} connection attempts, waited for {target}"
+    )
 
 
 @pytest.fixture
@@ -173,7 +180,7 @@ def test_handshake_then_frames_both_ways(pty_link):
     assert link.wait_up(3)
     assert link.firmware.num_sensors == 8 and rec.of("up")
     assert link.send(RangeArray(Stamp(1_700_000_000, 42), 1, [2.0] * 8))
-    wait(lambda: rec.of("action"), what="an action")
+    rec.wait(lambda: rec.of("action"), what="an action")
     a = rec.of("action")[0]
     assert a.action == Action.FORWARD and a.header == Stamp(1_700_000_000, 42)
     # The firmware's own frames get host stamps, and its Action for them the same one.
@@ -184,7 +191,7 @@ def test_handshake_then_frames_both_ways(pty_link):
         )
     )
     fw.send_telemetry(uptime_ms=1300)
-    wait(lambda: len(rec.of("action")) == 2 and rec.of("telemetry"), what="frames")
+    rec.wait(lambda: len(rec.of("action")) == 2 and rec.of("telemetry"), what="frames")
     assert rec.of("range_array")[0].header == Stamp(1_700_000_000, 0)
     assert rec.of("action")[1].header == Stamp(1_700_000_000, 0)
     assert rec.of("telemetry")[0].uptime_ms == 1300
@@ -210,7 +217,7 @@ def test_corrupt_frames_are_counted_and_the_link_stays_up(pty_link):
     fw.send_raw(b"\x05\x01\x02\x00")  # COBS block shorter than header + CRC
     fw.send_raw(bytes(range(1, 256)) * 3 + b"\x00")  # longer than any frame
     fw.send(Action(action=Action.FORWARD_RIGHT))
-    wait(lambda: rec.of("action"), what="the good frame after the bad ones")
+    rec.wait(lambda: rec.of("action"), what="the good frame after the bad ones")
     errors = link.stats.errors
     assert errors[Status.BAD_CRC] == 1 and errors[Status.BAD_LENGTH] == 1
     assert errors[Status.UNKNOWN_TYPE] == 1 and errors[Status.TRUNCATED] == 1
@@ -224,11 +231,12 @@ def test_silence_drops_the_link_once_then_it_comes_back(pty_link):
     port, fw, rec, link = pty_link
     assert link.wait_up(3)
     fw.silent = True
-    wait(lambda: rec.of("down"), 3, "link down")
+    rec.wait(lambda: rec.of("down"), 3, "link down")
     down = rec.of("down")[0]
     assert down.kind == "silent" and link.state is not LinkState.UP
-    time.sleep(1.5)  # several reconnect attempts fail the handshake: reported once
+    more_attempts(link, 3)  # two more reconnects fail the handshake: still reported once
     assert len(rec.of("down")) == 1 and link.stats.link_losses == 1
+    assert link.stats.connects == 1
     fw.silent = False
     assert link.wait_up(3)
     assert len(rec.of("up")) == 2 and link.stats.connects == 2
@@ -238,16 +246,16 @@ def test_a_vanished_port_is_reported_once_and_reopened_when_it_returns(pty_link)
     port, fw, rec, link = pty_link
     assert link.wait_up(3)
     port.unplug()
-    wait(lambda: rec.of("down"), 3, "link down")
+    rec.wait(lambda: rec.of("down"), 3, "link down")
     assert rec.of("down")[0].kind == "port"
     assert not link.send(RangeArray(Stamp(0, 0), 1, [1.0] * 8))
     assert link.stats.not_sent == 1
-    time.sleep(0.8)  # reopen attempts fail ("open"), not reported again
-    assert len(rec.of("down")) == 1
+    more_attempts(link, 3)  # two more reopen attempts fail ("open"), not reported again
+    assert len(rec.of("down")) == 1 and link.last_down.kind == "open"
     port.replug()
     assert link.wait_up(3)
     assert link.send(RangeArray(Stamp(0, 7), 1, [1.0] * 8))
-    wait(lambda: rec.of("action"), what="an action after the replug")
+    rec.wait(lambda: rec.of("action"), what="an action after the replug")
 
 
 def test_a_firmware_speaking_another_protocol_is_refused(tmp_path):
@@ -257,8 +265,8 @@ def test_a_firmware_speaking_another_protocol_is_refused(tmp_path):
     link = BridgeLink(LinkConfig(port.url, reconnect_min=0.05, reconnect_max=0.1), rec.events())
     link.start()
     try:
-        wait(lambda: rec.of("down"), 3, "a refusal")
-        time.sleep(0.3)
+        rec.wait(lambda: rec.of("down"), 3, "a refusal")
+        more_attempts(link, 3)  # refused again twice, not reported again
         assert link.state is not LinkState.UP and not rec.of("up")
         downs = rec.of("down")
         assert len(downs) == 1 and downs[0].kind == "refused"
@@ -292,6 +300,7 @@ def test_model_upload_succeeds_and_a_lost_chunk_is_retried(pty_link):
     link.config.chunk_gap = 0.02  # time for the refusal to come back before the last chunk
     result = link.upload_model(6, blob6)
     assert result.ok and result.attempts == 2, result
+    assert link.stats.upload_attempts == 3
     assert fw.model_version == 6
     offsets = [c.offset for c in fw.chunks]
     n_chunks = len(chunk_blob(6, blob6))
@@ -302,7 +311,7 @@ def test_model_upload_succeeds_and_a_lost_chunk_is_retried(pty_link):
     bad[40] ^= 1
     result = link.upload_model(7, bytes(bad), attempts=2)
     assert not result.ok and "kept model v6" in result.detail and result.attempts == 2
-    assert result.refused
+    assert result.refused and link.stats.upload_attempts == 5
 
 
 def test_a_late_handshake_hello_is_not_taken_for_the_verdict(tmp_path):
@@ -365,16 +374,47 @@ def test_zenoh_mirror_puts_and_subscribes_between_two_real_sessions():
     b = ZenohMirror(
         zenoh_config("peer", connect=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
     )
-    got: list[tuple[str, bytes]] = []
+    rec = Recorder()
     try:
-        b.subscribe(keys.all, lambda k, p: got.append((k, p)))
-        deadline = time.monotonic() + 5
-        while not got and time.monotonic() < deadline:  # until the subscription has propagated
+        b.subscribe(keys.all, lambda k, p: rec("sample")((k, p)))
+        for _ in range(100):  # put until the subscription has propagated (at most 5 s)
             a.put(keys.action, b"\x00\x01CDR")
-            time.sleep(0.05)
+            with rec.cond:
+                if rec.cond.wait_for(lambda: rec.of("sample"), 0.05):
+                    break
         a.put(keys.telemetry, b"t")
-        wait(lambda: (keys.telemetry, b"t") in got, 3, "the telemetry sample")
-        assert got[0] == (keys.action, b"\x00\x01CDR")
+        rec.wait(lambda: (keys.telemetry, b"t") in rec.of("sample"), 3, "the telemetry sample")
+        assert rec.of("sample")[0] == (keys.action, b"\x00\x01CDR")
     finally:
         b.close()
         a.close()
+
+
+# --- bridge_node's parameters --------------------------------------------------------------
+def test_bridge_node_parameters_take_a_bare_yaml_off_and_empty_lists(tmp_path):
+    import rclpy
+    from rclpy.node import Node
+
+    from navhd.nodes.bridge_node import PARAMS
+    from navhd.ros.params import ParameterError, declare
+
+    def declared(yaml_lines: str) -> dict:
+        path = tmp_path / "bridge.yaml"
+        path.write_text("/**/bridge_node:\n  ros__parameters:\n" + yaml_lines)
+        context = rclpy.Context()
+        rclpy.init(args=["--ros-args", "--params-file", str(path)], context=context)
+        node = Node("bridge_node", context=context)
+        try:
+            return declare(node, PARAMS)
+        finally:
+            node.destroy_node()
+            rclpy.shutdown(context=context)
+
+    p = declared("    zenoh_mode: off\n    zenoh_connect: []\n    baud: 9600\n")
+    assert p["zenoh_mode"] == "off" and p["zenoh_connect"] == [] and p["baud"] == 9600
+    p = declared("    zenoh_connect: ['tcp/127.0.0.1:7447']\n    mode: host_driven\n")
+    assert p["zenoh_mode"] == "peer" and p["zenoh_connect"] == ["tcp/127.0.0.1:7447"]
+    with pytest.raises(ParameterError, match="zenoh_mode"):
+        declared("    zenoh_mode: mesh\n")
+    with pytest.raises(ParameterError, match="silence_timeout"):
+        declared("    silence_timeout: 0.0\n")

@@ -15,9 +15,9 @@ from __future__ import annotations
 import os
 import select
 import threading
-import time
 import tty
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 
 from navhd.export.fixed_point import from_blob
@@ -38,29 +38,40 @@ class PtyPort:
     """A pty pair whose slave is reachable under a stable symlink, like /dev/serial/by-id.
 
     `unplug()` closes the master (the bridge's reads fail, the path dangles); `replug()` makes a
-    new pair behind the same link.
+    new pair behind the same link. `wait_change` lets the peer's reader sleep until either.
     """
 
     def __init__(self, folder: Path) -> None:
         self.link = Path(folder) / "ttyNAVHD"
         self.master: int | None = None
         self.slave: int | None = None
+        self.changed = threading.Condition()
         self.replug()
 
     def replug(self) -> None:
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)  # no echo, no line editing, before anyone writes
+        master, slave = os.openpty()
+        tty.setraw(slave)  # no echo, no line editing, before anyone writes
         tmp = self.link.with_suffix(".new")
         tmp.unlink(missing_ok=True)
-        tmp.symlink_to(os.ttyname(self.slave))
+        tmp.symlink_to(os.ttyname(slave))
         tmp.replace(self.link)
+        with self.changed:
+            self.master, self.slave = master, slave
+            self.changed.notify_all()
 
     def unplug(self) -> None:
-        for fd in (self.master, self.slave):
-            if fd is not None:
-                os.close(fd)
-        self.master = self.slave = None
+        with self.changed:
+            for fd in (self.master, self.slave):
+                if fd is not None:
+                    os.close(fd)
+            self.master = self.slave = None
+            self.changed.notify_all()
         self.link.unlink(missing_ok=True)
+
+    def wait_change(self, master: int | None, timeout: float) -> None:
+        """Return when the master is no longer `master` (a plug or unplug), or after `timeout`."""
+        with self.changed:
+            self.changed.wait_for(lambda: self.master != master, timeout)
 
     @property
     def url(self) -> str:
@@ -87,6 +98,9 @@ class FakeFirmware:
         self.received: list[Frame] = []
         self.chunks: list[ModelChunk] = []
         self.refuse_chunk_at: int | None = None  # offset at which to refuse (a lost chunk)
+        self.refuse_versions: set[int] = set()  # models it keeps refusing (a bad blob)
+        # called with each ModelChunk before it is taken; a test can hold a transfer there
+        self.on_chunk: Callable[[ModelChunk], None] | None = None
         # s after which a Hello is answered once more: the real firmware announces itself at
         # boot and then answers the host's Hello, so two arrive close together.
         self.second_hello_after: float | None = None
@@ -100,6 +114,8 @@ class FakeFirmware:
 
     def close(self) -> None:
         self._stop.set()
+        with self.port.changed:
+            self.port.changed.notify_all()
         self._thread.join(2)
 
     # --- sending ----------------------------------------------------------------------------
@@ -147,14 +163,14 @@ class FakeFirmware:
         while not self._stop.is_set():
             fd = self.port.master
             if fd is None:
-                time.sleep(0.01)
+                self.port.wait_change(None, 0.1)  # until replugged
                 decoder = FrameDecoder()
                 continue
             try:
                 ready, _, _ = select.select([fd], [], [], 0.02)
                 data = os.read(fd, 4096) if ready else b""
-            except OSError:
-                time.sleep(0.01)
+            except OSError:  # unplugged under the read: wait for the port to change
+                self.port.wait_change(fd, 0.1)
                 continue
             for item in decoder.feed(data):
                 if isinstance(item, Frame):
@@ -182,6 +198,8 @@ class FakeFirmware:
                 )
             )
         elif isinstance(f, ModelChunk):
+            if self.on_chunk is not None:
+                self.on_chunk(f)
             self.chunks.append(f)
             self._on_chunk(f)
 
@@ -214,6 +232,7 @@ class FakeFirmware:
             ok = zlib.crc32(blob) == u["crc"] and from_blob(blob).version == u["version"]
         except ValueError:
             ok = False
+        ok = ok and u["version"] not in self.refuse_versions
         if ok:
             self.model_version = u["version"]
         self.send(self.hello())

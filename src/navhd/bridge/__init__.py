@@ -1,8 +1,10 @@
 """The bridge between the firmware's serial link and ROS 2 / zenoh, without ROS or zenoh.
 
 `link.BridgeLink` keeps the serial link up (handshake, silence, reconnect) and sends model
-updates; `chunking` checks and cuts fixed-point blobs; `keys.KeySpace` names the zenoh keys;
-`zenoh_mirror` opens the zenoh session. `navhd.bridge_node` is the ROS adapter on top.
+updates; `uploader.ModelUploader` decides which model the firmware should run and sends it
+from its own thread; `chunking` checks and cuts fixed-point blobs; `keys.KeySpace` names the
+zenoh keys; `zenoh_mirror` opens the zenoh session. `navhd.nodes.bridge_node` is the ROS adapter
+on top.
 """
 
 from navhd.bridge.chunking import CheckedBlob, UpdateRefused, check_blob, chunk_blob, reassemble
@@ -17,6 +19,7 @@ from navhd.bridge.link import (
     StampMap,
     UploadResult,
 )
+from navhd.bridge.uploader import ModelUploader, Submitted, UploaderState
 
 __all__ = [
     "BridgeLink",
@@ -27,9 +30,12 @@ __all__ = [
     "LinkEvents",
     "LinkState",
     "LinkStats",
+    "ModelUploader",
     "StampMap",
+    "Submitted",
     "UpdateRefused",
     "UploadResult",
+    "UploaderState",
     "check_blob",
     "chunk_blob",
     "reassemble",

@@ -153,6 +153,8 @@ class LinkStats:
     not_sent: int = 0  # frames dropped because the link was not up
     link_losses: int = 0  # times an up link went down
     connects: int = 0  # handshakes completed
+    connect_attempts: int = 0  # connections tried (opened or not), handshakes included
+    upload_attempts: int = 0  # model transfers tried (each retry counts)
 
     @property
     def dropped(self) -> int:
@@ -222,8 +224,18 @@ class BridgeLink:
         self._set_state(LinkState.CLOSED)
 
     def wait_up(self, timeout: float) -> bool:
+        return self.wait_for(lambda: self.state is LinkState.UP, timeout)
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Wait until `predicate()` holds; it is rechecked at every state change, firmware Hello,
+        connection attempt and upload attempt. False when `timeout` s passed first."""
         with self._cond:
-            return self._cond.wait_for(lambda: self.state is LinkState.UP, timeout)
+            return self._cond.wait_for(predicate, timeout)
+
+    def _count(self, name: str) -> None:
+        with self._cond:
+            setattr(self.stats, name, getattr(self.stats, name) + 1)
+            self._cond.notify_all()
 
     def _set_state(self, state: LinkState) -> None:
         with self._cond:
@@ -264,6 +276,7 @@ class BridgeLink:
 
     def _serve_connection(self) -> tuple[bool, LinkDown]:
         """One connection from open to loss. Returns (it reached UP, why it ended)."""
+        self._count("connect_attempts")
         try:
             ser = self._open()
         except (serial.SerialException, OSError, ValueError) as exc:
@@ -444,6 +457,7 @@ class BridgeLink:
         detail, refused = "not tried", False
         with self._upload_lock:
             for attempt in range(1, attempts + 1):
+                self._count("upload_attempts")
                 if not self.wait_up(self.config.handshake_timeout):
                     detail, refused = f"the link is {self.state.value}", False
                     continue

@@ -15,19 +15,19 @@ Host -> firmware:
                                                    which infers on them (hardware in the loop)
   zenoh navhd/<robot>/cmd/model_update, navhd/<robot>/cmd/range_array: the same, from zenoh
 
-The link logic (handshake, silence, reconnect, chunking) is navhd.bridge; this is the adapter.
+The link logic (handshake, silence, reconnect, chunking) and the upload policy (which model the
+firmware should run, resent after a reboot, the newest one sent last) are navhd.bridge
+(`BridgeLink`, `ModelUploader`); this is the adapter.
 docs/BRIDGE.md describes the key space and the link protocol.
 """
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
+from dataclasses import dataclass
+from typing import Any
 
-import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Range
@@ -41,19 +41,61 @@ from navhd.bridge import (
     LinkDown,
     LinkEvents,
     LinkState,
+    ModelUploader,
+    Submitted,
     UpdateRefused,
-    check_blob,
+    UploadResult,
     robot_from_namespace,
 )
 from navhd.bridge import convert as cv
 from navhd.bridge.zenoh_mirror import ZenohMirror, zenoh_config
-from navhd.layout import SensorLayout as Layout
-from navhd.layout import SensorSpec, load_layout
+from navhd.layout import load_layout
 from navhd.ros import interface as ri
+from navhd.ros.params import Param, declare
 from navhd_msgs.msg import Action, Hello, ModelUpdate, RangeArray, SensorLayout, Telemetry
 
 MODES = ("mirror", "host_driven")
 STOP_PERIOD = 0.5  # s between fail-safe STOPs while the link is down
+
+
+@dataclass(frozen=True)
+class OffIsFalse(Param):
+    """A string choice in which a bare YAML `off` (YAML 1.1 reads it as false) means "off"."""
+
+    def check(self, value: Any, node_name: str = "node") -> Any:
+        return super().check("off" if value is False else value, node_name)
+
+
+PARAMS = (
+    Param("port", "/dev/ttyACM0", "serial port: a device, a pty, or socket://HOST:PORT"),
+    Param("baud", 115200, "serial baud rate (ignored by pty and socket ports)", low=1),
+    Param(
+        "mode",
+        "mirror",
+        "'mirror': the firmware senses; 'host_driven': forward range_array to the firmware "
+        "(hardware in the loop)",
+        choices=MODES,
+    ),
+    Param("robot", "", "robot name in the zenoh keys navhd/<robot>/...; '' = the namespace"),
+    Param("base_frame", "base_link", "frame_id of the frames the bridge publishes"),
+    Param("layout_file", "", "YAML sensor layout (mirror mode: published, names range/*)"),
+    Param("num_sensors", 0, "sensors the firmware's model must take; 0 = the layout's / any",
+          low=0),
+    Param("silence_timeout", 2.5, "s without a firmware frame before the link counts as lost",
+          low=0.0, low_exclusive=True),
+    Param("handshake_timeout", 2.0, "s to wait for the firmware's Hello after opening",
+          low=0.0, low_exclusive=True),
+    Param("reconnect_max", 5.0, "s, longest wait between reconnect attempts",
+          low=0.0, low_exclusive=True),
+    Param("update_attempts", 3, "transfers of one model update before giving up", low=1),
+    Param("telemetry_period", 1.0, "s between the bridge's own Telemetry reports",
+          low=0.0, low_exclusive=True),
+    OffIsFalse("zenoh_mode", "peer", "peer | client | router | off",
+               choices=("peer", "client", "router", "off")),
+    Param("zenoh_connect", (), "zenoh endpoints to connect to, e.g. tcp/10.0.0.2:7447"),
+    Param("zenoh_listen", (), "zenoh endpoints to listen on"),
+    Param("zenoh_multicast_scouting", True, "find zenoh peers by multicast (off in tests)"),
+)
 
 
 def _bytes(data) -> bytes:
@@ -63,25 +105,55 @@ def _bytes(data) -> bytes:
 class BridgeNode(Node):
     def __init__(self) -> None:
         super().__init__("bridge_node")
-        p = self._declare_parameters()
+        p = declare(self, PARAMS)
         self.mode = p["mode"]
         self.frame_id = p["base_frame"]
         self.layout = load_layout(p["layout_file"]) if p["layout_file"] else None
         expected = p["num_sensors"] or (len(self.layout) if self.layout else None)
         self.keys = KeySpace(p["robot"] or robot_from_namespace(self.get_namespace()))
         self.started = time.monotonic()
-        self.fw_model_version = 0
         self.down_since: float | None = None
         self.last_stop = -float("inf")
         self.action_times: list[float] = []
         self.reported_drops = 0
-        # The model the firmware should run: sent again when it comes back without it (a reboot
-        # loses a model sent over the link), dropped when the firmware refuses it.
-        self.desired: CheckedBlob | None = None
-        self.updates: queue.Queue[CheckedBlob | None] = queue.Queue()
-        self.update_attempts = p["update_attempts"]
         self._times_lock = threading.Lock()
 
+        self._make_topics()
+        self.link = BridgeLink(
+            LinkConfig(
+                port=p["port"],
+                baud=p["baud"],
+                expected_sensors=expected,
+                silence_timeout=p["silence_timeout"],
+                handshake_timeout=p["handshake_timeout"],
+                reconnect_max=p["reconnect_max"],
+            ),
+            LinkEvents(
+                on_up=self.on_link_up,
+                on_down=self.on_link_down,
+                on_hello=self.on_hello,
+                on_range_array=self.on_fw_range_array,
+                on_action=self.on_fw_action,
+                on_telemetry=self.on_fw_telemetry,
+            ),
+            clock=lambda: cv.from_time(self.get_clock().now().to_msg()),
+        )
+        self.uploader = ModelUploader(
+            self.link, attempts=p["update_attempts"], on_result=self.on_upload_result
+        )
+        self.zenoh = self._make_zenoh(p)  # its callbacks may come at once: link and uploader exist
+        self.uploader.start()
+        self.link.start()
+        self.create_timer(p["telemetry_period"], self.on_report)
+        self.create_timer(STOP_PERIOD / 2, self.on_failsafe)
+        self.get_logger().info(
+            f"bridging {p['port']} ({self.mode}) as robot '{self.keys.robot}', zenoh "
+            f"{p['zenoh_mode']}"
+            + "".join(f" {k} {p['zenoh_' + k]}" for k in ("connect", "listen") if p["zenoh_" + k])
+            + f", expecting {expected or 'any number of'} sensors"
+        )
+
+    def _make_topics(self) -> None:
         self.action_pub = self.create_publisher(Action, ri.ACTION, ri.COMMAND_QOS)
         self.telemetry_pub = self.create_publisher(Telemetry, ri.TELEMETRY, ri.STATUS_QOS)
         self.bridge_telemetry_pub = self.create_publisher(Telemetry, "~/telemetry", ri.STATUS_QOS)
@@ -105,120 +177,24 @@ class BridgeNode(Node):
             ModelUpdate, ri.MODEL_UPDATE, self.on_model_update, ri.LATCHED_QOS
         )
 
-        self.zenoh = None
-        if p["zenoh_mode"] != "off":
-            self.zenoh = ZenohMirror(
-                zenoh_config(
-                    p["zenoh_mode"],
-                    p["zenoh_connect"],
-                    p["zenoh_listen"],
-                    p["zenoh_multicast_scouting"],
-                )
+    def _make_zenoh(self, p: dict) -> ZenohMirror | None:
+        if p["zenoh_mode"] == "off":
+            return None
+        zenoh = ZenohMirror(
+            zenoh_config(
+                p["zenoh_mode"],
+                p["zenoh_connect"],
+                p["zenoh_listen"],
+                p["zenoh_multicast_scouting"],
             )
-            self.zenoh.subscribe(self.keys.cmd_model_update, self.on_zenoh_model_update)
-            self.zenoh.subscribe(self.keys.cmd_range_array, self.on_zenoh_range_array)
-
-        self.link = BridgeLink(
-            LinkConfig(
-                port=p["port"],
-                baud=p["baud"],
-                expected_sensors=expected,
-                silence_timeout=p["silence_timeout"],
-                handshake_timeout=p["handshake_timeout"],
-                reconnect_max=p["reconnect_max"],
-            ),
-            LinkEvents(
-                on_up=self.on_link_up,
-                on_down=self.on_link_down,
-                on_hello=self.on_hello,
-                on_range_array=self.on_fw_range_array,
-                on_action=self.on_fw_action,
-                on_telemetry=self.on_fw_telemetry,
-            ),
-            clock=lambda: cv.from_time(self.get_clock().now().to_msg()),
         )
-        self.uploader = threading.Thread(
-            target=self._upload_worker, name="bridge-upload", daemon=True
-        )
-        self.uploader.start()
-        self.link.start()
-        self.create_timer(p["telemetry_period"], self.on_report)
-        self.create_timer(STOP_PERIOD / 2, self.on_failsafe)
-        self.get_logger().info(
-            f"bridging {p['port']} ({self.mode}) as robot '{self.keys.robot}', zenoh "
-            f"{p['zenoh_mode']}"
-            + "".join(f" {k} {p['zenoh_' + k]}" for k in ("connect", "listen") if p["zenoh_" + k])
-            + f", expecting {expected or 'any number of'} sensors"
-        )
-
-    def _declare_parameters(self) -> dict:
-        strings = ParameterType.PARAMETER_STRING_ARRAY
-        specs = {
-            "port": ("/dev/ttyACM0", "serial port: a device, a pty, or socket://HOST:PORT"),
-            "baud": (115200, "serial baud rate (ignored by pty and socket ports)"),
-            "mode": (
-                "mirror",
-                "'mirror': the firmware senses; 'host_driven': forward "
-                "range_array to the firmware (hardware in the loop)",
-            ),
-            "robot": ("", "robot name in the zenoh keys navhd/<robot>/...; '' = the namespace"),
-            "base_frame": ("base_link", "frame_id of the frames the bridge publishes"),
-            "layout_file": ("", "YAML sensor layout (mirror mode: published, names range/*)"),
-            "num_sensors": (0, "sensors the firmware's model must take; 0 = the layout's / any"),
-            "silence_timeout": (2.5, "s without a firmware frame before the link counts as lost"),
-            "handshake_timeout": (2.0, "s to wait for the firmware's Hello after opening"),
-            "reconnect_max": (5.0, "s, longest wait between reconnect attempts"),
-            "update_attempts": (3, "transfers of one model update before giving up"),
-            "telemetry_period": (1.0, "s between the bridge's own Telemetry reports"),
-            "zenoh_mode": ("peer", "peer | client | router | off"),
-            "zenoh_connect": (strings, "zenoh endpoints to connect to, e.g. tcp/10.0.0.2:7447"),
-            "zenoh_listen": (strings, "zenoh endpoints to listen on"),
-            "zenoh_multicast_scouting": (True, "find zenoh peers by multicast (off in tests)"),
-        }
-        values = {}
-        for name, (default, doc) in specs.items():
-            if default is strings:
-                self.declare_parameter(
-                    name,
-                    rclpy.Parameter.Type.STRING_ARRAY,
-                    ParameterDescriptor(description=doc, type=strings),
-                )
-                try:
-                    values[name] = list(self.get_parameter(name).value or [])
-                except ParameterUninitializedException:  # typed, never set: none
-                    values[name] = []
-            else:
-                # zenoh_mode: YAML reads a bare `off` as false; take that as "off" too.
-                dynamic = name == "zenoh_mode"
-                self.declare_parameter(
-                    name, default, ParameterDescriptor(description=doc, dynamic_typing=dynamic)
-                )
-                values[name] = self.get_parameter(name).value
-        if values["zenoh_mode"] is False:
-            values["zenoh_mode"] = "off"
-        if values["mode"] not in MODES:
-            raise ValueError(f"parameter mode must be one of {MODES}, got {values['mode']!r}")
-        if values["zenoh_mode"] not in ("peer", "client", "router", "off"):
-            raise ValueError(
-                f"parameter zenoh_mode must be peer, client, router or off, got "
-                f"{values['zenoh_mode']!r}"
-            )
-        for name in ("silence_timeout", "handshake_timeout", "reconnect_max", "telemetry_period"):
-            if not values[name] > 0:
-                raise ValueError(f"parameter {name} must be > 0, got {values[name]}")
-        return values
+        zenoh.subscribe(self.keys.cmd_model_update, self.on_zenoh_model_update)
+        zenoh.subscribe(self.keys.cmd_range_array, self.on_zenoh_range_array)
+        return zenoh
 
     def on_layout(self, msg: SensorLayout) -> None:
         try:
-            layout = Layout(
-                tuple(
-                    SensorSpec(
-                        s.frame_id, s.x, s.y, s.yaw, s.field_of_view, s.min_range, s.max_range
-                    )
-                    for s in msg.sensors
-                ),
-                version=msg.version,
-            )
+            layout = ri.layout_from_msg(msg)
         except ValueError as exc:
             self.get_logger().error(f"ignoring an invalid sensor_layout: {exc}")
             return
@@ -255,13 +231,12 @@ class BridgeNode(Node):
                 "the firmware runs no model: send a model_update "
                 "(FORMAT_FIXED_POINT, from navhd export)"
             )
-        want = self.desired
-        if want is not None and hello.model_version != want.version:
+        want = self.uploader.on_link_up(hello)
+        if want is not None:
             self.get_logger().warning(
                 f"the firmware came back with model v{hello.model_version}: re-sending "
                 f"v{want.version}"
             )
-            self.updates.put(want)
 
     def on_link_down(self, down: LinkDown) -> None:
         if self.down_since is None:
@@ -271,7 +246,7 @@ class BridgeNode(Node):
         self.on_failsafe()
 
     def on_hello(self, hello: wire.Hello) -> None:
-        self.fw_model_version = hello.model_version
+        self.uploader.note_firmware_model(hello.model_version)
         msg = cv.hello_to_ros(hello)
         self.hello_pub.publish(msg)
         self._mirror(self.keys.hello, msg)
@@ -298,7 +273,7 @@ class BridgeNode(Node):
     def on_fw_action(self, action: wire.Action) -> None:
         with self._times_lock:
             self.action_times.append(time.monotonic())
-        self.fw_model_version = action.model_version
+        self.uploader.note_firmware_model(action.model_version)
         msg = cv.action_to_ros(action, self.frame_id)
         self.action_pub.publish(msg)
         self._mirror(self.keys.action, msg)
@@ -354,59 +329,36 @@ class BridgeNode(Node):
                 f"not FORMAT_FIXED_POINT: not for the firmware"
             )
             return
-        fw = self.link.firmware
-        sensors = (
-            fw.num_sensors if fw and fw.num_sensors else None
-        ) or self.link.config.expected_sensors
         try:
-            checked = check_blob(v, _bytes(msg.data), msg.crc32, sensors)
+            checked, outcome = self.uploader.submit(v, _bytes(msg.data), msg.crc32)
         except UpdateRefused as exc:
             self.get_logger().error(f"refusing model update v{v} from {origin}: {exc}")
             return
-        if fw is not None and fw.model_version == v:
+        if outcome is Submitted.RUNNING:
             self.get_logger().info(f"model update v{v} from {origin}: the firmware runs it")
-            self.desired = checked
-            return
-        self.get_logger().info(
-            f"model update v{v} from {origin}: {len(checked.blob)} bytes "
-            f"({checked.model.n}x{checked.model.d}), sending"
-        )
-        self.desired = checked
-        self.updates.put(checked)
-
-    def _upload_worker(self) -> None:
-        while True:
-            checked = self.updates.get()
-            if checked is None:
-                return
-            while not self.updates.empty():  # only the newest pending model matters
-                newer = self.updates.get()
-                if newer is None:
-                    return
-                checked = newer
-            fw = self.link.firmware
-            if fw is not None and fw.model_version == checked.version:
-                continue  # queued twice (an update and a relink): it is already running
-            result = self.link.upload_model(
-                checked.version, checked.blob, attempts=self.update_attempts
+        else:
+            self.get_logger().info(
+                f"model update v{v} from {origin}: {len(checked.blob)} bytes "
+                f"({checked.model.n}x{checked.model.d}), sending"
             )
-            if result.ok:
-                self.get_logger().info(
-                    f"model v{checked.version} sent in {result.seconds:.2f} s "
-                    f"({result.attempts} attempt(s)): {result.detail}"
-                )
-            elif result.refused:
-                if self.desired is checked:
-                    self.desired = None
-                self.get_logger().error(
-                    f"model v{checked.version} refused by the firmware after {result.attempts} "
-                    f"attempt(s): {result.detail}"
-                )
-            else:
-                self.get_logger().warning(
-                    f"model v{checked.version} not sent ({result.detail}): sending it when the "
-                    f"link is back"
-                )
+
+    def on_upload_result(self, checked: CheckedBlob, result: UploadResult) -> None:
+        """From the upload thread, after each transfer."""
+        v = checked.version
+        if result.ok:
+            self.get_logger().info(
+                f"model v{v} sent in {result.seconds:.2f} s "
+                f"({result.attempts} attempt(s)): {result.detail}"
+            )
+        elif result.refused:
+            self.get_logger().error(
+                f"model v{v} refused by the firmware after {result.attempts} "
+                f"attempt(s): {result.detail}"
+            )
+        else:
+            self.get_logger().warning(
+                f"model v{v} not sent ({result.detail}): sending it when the link is back"
+            )
 
     # --- timers -----------------------------------------------------------------------------
     def on_failsafe(self) -> None:
@@ -416,7 +368,9 @@ class BridgeNode(Node):
         if now - self.last_stop < STOP_PERIOD:
             return
         self.last_stop = now
-        msg = cv.stop_action(self.get_clock().now().to_msg(), self.fw_model_version, self.frame_id)
+        msg = cv.stop_action(
+            self.get_clock().now().to_msg(), self.uploader.firmware_model, self.frame_id
+        )
         self.action_pub.publish(msg)
         self._mirror(self.keys.action, msg)
 
@@ -444,8 +398,7 @@ class BridgeNode(Node):
 
     def destroy_node(self) -> None:
         self.link.close()
-        self.updates.put(None)
-        self.uploader.join(2)
+        self.uploader.close()
         if self.zenoh is not None:
             self.zenoh.close()
         super().destroy_node()
