@@ -3,6 +3,8 @@ range + action recordings (MCAP and SQLite3 bags written with rosbags, as a robo
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -11,6 +13,7 @@ from navhd.ros_types import typestore
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 PLUGINS = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+LEARNER_YAML = Path(__file__).resolve().parents[1] / "bringup/config/sim_policy_learner.yaml"
 
 
 def drive_demonstrator(steps: int, seed: int = 0):
@@ -180,3 +183,27 @@ def test_imitation_from_a_range_and_action_bag(tmp_path):
     agreement = (policy.act(obs)[0] == labels).mean()
     majority = np.bincount(labels, minlength=4).max() / len(labels)
     assert agreement > majority + 0.05, (agreement, majority)
+
+
+@pytest.mark.parametrize("bags", [[], ["none"]], ids=["yaml-empty-list", "old-none-sentinel"])
+def test_the_shipped_learner_yaml_starts_with_no_bags(tmp_path, untrained_checkpoint, bags):
+    """`bags: []` in sim_policy_learner.yaml has no type in ROS; the learner takes it as no
+    bags, and an entry "none" (how no bags used to be written) as nothing."""
+    import rclpy
+
+    from navhd.nodes.learner_node import LearnerNode
+
+    args = ["--ros-args", "--params-file", str(LEARNER_YAML),
+            "-p", f"model:={untrained_checkpoint}", "-p", f"out:={tmp_path / 'run'}"]
+    if bags:
+        args += ["-p", f"bags:={bags}"]
+    rclpy.init(args=args)
+    try:
+        node = LearnerNode()
+        try:
+            assert node.bags == [] and node.worker.is_alive() and node.failure is None
+            assert node.get_parameter("publish_every").value == 200  # the YAML's
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown()

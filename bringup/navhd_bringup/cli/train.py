@@ -300,6 +300,7 @@ def _train_imitation(cfg: dict[str, Any], out: Path, progress: bool) -> int:
     from tqdm import tqdm
 
     from navhd.learn.files import load_imitation
+    from navhd.learn.offline import new_imitation_model
     from navhd.learn.rollouts import collect_demonstrations
 
     seed = cfg["seed"]
@@ -318,9 +319,8 @@ def _train_imitation(cfg: dict[str, Any], out: Path, progress: bool) -> int:
         layout = getattr(env, "layout", layout)
         data = collect_demonstrations(env, make_demonstrator(cfg["env"], layout),
                                       cfg["episodes"], seed, history=history)
-    d = data.obs.shape[1] // history
-    torch.manual_seed(seed)
-    model = build(cfg["model"], d=d, k=4, **cfg["model_hyper"])
+    model = new_imitation_model(cfg["model"], data.obs.shape[1] // history, seed,
+                                cfg["model_hyper"])
     cfg["model_hyper_full"] = dict(model.hyper)
     cfg["pairs"] = len(data)
     _write_config(out, cfg)
