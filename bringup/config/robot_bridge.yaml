@@ -7,7 +7,9 @@
     port: /dev/ttyACM0        # or socket://127.0.0.1:PORT for the firmware under QEMU
     baud: 115200
     mode: mirror              # mirror: the robot's sonars | host_driven: frames from range_array
-    layout_file: ""           # YAML sensor layout: names range/<frame_id>; "" = the default eight
+    # The sonars (published latched, names range/<frame_id>, numbers the firmware's frames, which
+    # carry layout_version 0). Without it policy_node refuses every mirrored frame as malformed.
+    layout_file: bringup/config/microbot_layout.yaml
     zenoh_mode: peer          # peer | client | router | off
     zenoh_connect: []
     zenoh_listen: []
@@ -19,4 +21,3 @@
     max_unknown: 2
     epsilon: 0.0
     input: range_array
-    profile: field

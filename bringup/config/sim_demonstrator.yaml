@@ -9,4 +9,7 @@
     action_timeout: 1.0
 /**/demonstrator_node:
   ros__parameters:
-    profile: nominal
+    danger: 0.4             # m; turn when anything ahead is nearer
+    clear: 0.6              # m; end that turn once everything ahead is farther
+    reach: 1.0              # m; readings nearer than this push the robot away
+    steer_threshold: 0.2    # veer when the push from one side exceeds this

@@ -15,4 +15,3 @@
     max_unknown: 2
     epsilon: 0.0
     input: range_array
-    profile: nominal

@@ -16,7 +16,6 @@
     max_unknown: 2
     epsilon: 0.1
     input: range_array
-    profile: nominal
 /**/learner_node:
   ros__parameters:
     model: models/navhd_dqn/model.pt   # starting point; "" = a fresh model
