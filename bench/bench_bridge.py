@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -28,8 +26,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+# The tests' harness, not product code: the same QEMU launcher (qemu_board), DDS node runner and
+# listener (rosgraph) and waits (waiting) the QEMU tests use, so bench and tests boot alike.
 sys.path.insert(0, str(ROOT / "tests" / "helpers"))
-sys.path.insert(0, str(ROOT / "tests" / "firmware"))
+from qemu_board import Qemu, build_image  # noqa: E402
+
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
 
@@ -39,41 +40,6 @@ SEED = 0
 
 def log(msg: str) -> None:
     print(f"[bench_bridge {time.strftime('%H:%M:%S')}] {msg}", flush=True)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Qemu:
-    def __init__(self, image: Path) -> None:
-        self.port = free_port()
-        self.proc = subprocess.Popen(
-            [
-                "qemu-system-arm",
-                "-M",
-                "mps2-an386",
-                "-display",
-                "none",
-                "-monitor",
-                "none",
-                "-kernel",
-                str(image),
-                "-serial",
-                f"tcp:127.0.0.1:{self.port},server=on,wait=on,nodelay=on",
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-
-    def __enter__(self) -> Qemu:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.proc.kill()
-        self.proc.wait(10)
 
 
 def frames(n: int) -> list[list[float]]:
@@ -93,10 +59,9 @@ def stats_ms(lat_s: list[float]) -> dict:
 
 def bench_raw(image: Path) -> dict:
     from navhd.wire import Action, RangeArray, Stamp
-    from navhd.wire.link import FrameLink
 
     with Qemu(image) as q:
-        link = FrameLink.tcp("127.0.0.1", q.port, connect_timeout=15.0)
+        link = q.link()
         lat = []
         for i, r in enumerate(frames(N)):
             t0 = time.perf_counter()
@@ -116,7 +81,7 @@ def bench_link(image: Path) -> dict:
     got = threading.Event()
     with Qemu(image) as q:
         link = BridgeLink(
-            LinkConfig(f"socket://127.0.0.1:{q.port}", expected_sensors=8),
+            LinkConfig(q.url, expected_sensors=8),
             LinkEvents(on_action=lambda a: got.set()),
         )
         link.start()
@@ -138,6 +103,7 @@ def bench_ros(image: Path) -> dict:
     import threading
 
     from rosgraph import NodeProcess, listener
+    from waiting import resend_until
 
     from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, RangeArray
@@ -147,7 +113,7 @@ def bench_ros(image: Path) -> dict:
             "navhd",
             "bridge_node",
             {
-                "port": f"socket://127.0.0.1:{q.port}",
+                "port": q.url,
                 "mode": "host_driven",
                 "num_sensors": 8,
                 "zenoh_mode": "off",
@@ -165,12 +131,9 @@ def bench_ros(image: Path) -> dict:
 
                 lst.node.create_subscription(Action, ri.ACTION, on_action, ri.COMMAND_QOS)
                 pub = lst.publisher(RangeArray, ri.RANGE_ARRAY, ri.SENSOR_QOS)
-                deadline = time.monotonic() + 30
-                while not answers:  # until discovery is done and the link is up
-                    if time.monotonic() > deadline or not node.alive():
-                        raise RuntimeError(f"bridge_node did not answer:\n{node.output}")
-                    pub.publish(RangeArray(layout_version=1, ranges=[1.0] * 8))
-                    time.sleep(0.1)
+                # until discovery is done and the link is up
+                resend_until(lambda: pub.publish(RangeArray(layout_version=1, ranges=[1.0] * 8)),
+                             lambda: answers, 30, "bridge_node's first answer", [node])
                 lat, lost = [], 0
                 for i, r in enumerate(frames(N)):
                     msg = RangeArray(layout_version=1, ranges=r)
@@ -224,7 +187,7 @@ def bench_upload(image: Path) -> dict:
     for name, gap in (("paced_115200", None), ("unpaced", 0.0)):
         with Qemu(image) as q:
             link = BridgeLink(
-                LinkConfig(f"socket://127.0.0.1:{q.port}", expected_sensors=8, chunk_gap=gap)
+                LinkConfig(q.url, expected_sensors=8, chunk_gap=gap)
             )
             link.start()
             link.wait_up(15)
@@ -238,8 +201,6 @@ def bench_upload(image: Path) -> dict:
 
 
 def main() -> int:
-    from fw_support import build_image
-
     image = build_image("mps2-an386", "navhd_fw")
     results: dict = {
         "frames": N,

@@ -13,7 +13,10 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 def navhd(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     out = subprocess.run(
-        [sys.executable, "-m", "navhd_bringup", *args], capture_output=True, text=True, timeout=timeout
+        [sys.executable, "-m", "navhd_bringup", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
     )
     assert out.returncode == 0, f"navhd {' '.join(args)} failed:\n{out.stdout}\n{out.stderr}"
     return out

@@ -5,15 +5,19 @@ The firmware here is a pty peer speaking the real codec (src/test/test_bridge_pe
 this is what the QEMU image cannot do: the mps2-an386 board has no sonars, so the real image
 never sends RangeArray frames of its own; nor can it corrupt bytes on purpose or vanish as a
 USB port does. tests/test_bridge_qemu.py runs everything else against the real image.
+
+Each test starts its own peer and bridge_node (`mirror`), so one failure does not hide the next.
 """
 
 from __future__ import annotations
 
+import contextlib
 import struct
 import sys
 import threading
 import time
 import zlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -21,6 +25,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "test"))
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+ROBOT = "navhd_test"
+SONAR_RANGES = [2.0, float("inf"), 1.5, 0.8, float("-inf"), 3.0, 1.0, 2.5]
 
 
 class SonarLoop:
@@ -42,8 +49,7 @@ class SonarLoop:
                 continue
             self.uptime_ms += 100
             ms = self.uptime_ms
-            ranges = [2.0, float("inf"), 1.5, 0.8, float("-inf"), 3.0, 1.0, 2.5]
-            self.fw.send_ranges(ranges, ms)
+            self.fw.send_ranges(SONAR_RANGES, ms)
             self.fw.send(
                 Action(
                     header=Stamp(ms // 1000, ms % 1000 * 1_000_000),
@@ -61,22 +67,49 @@ class SonarLoop:
         self._thread.join(2)
 
 
-def test_mirror_mode_publishes_the_robots_frames_and_fails_safe(untrained_checkpoint, tmp_path):
+class Mirror:
+    """A running mirror-mode bridge: the pty peer, its sonar loop, the nodes, listener, tap."""
+
+    def __init__(self, port, fw, sonar, procs, lst, tap) -> None:
+        self.port, self.fw, self.sonar = port, fw, sonar
+        self.procs, self.lst, self.tap = procs, lst, tap
+        self.bridge = procs[0]
+
+    def wait_for(self, predicate, timeout: float, what: str):
+        return self.lst.wait_for(predicate, timeout, what, self.procs)
+
+    def fw_actions(self) -> list:
+        from navhd.ros import interface as ri
+        from navhd_msgs.msg import Action
+
+        return [
+            a
+            for a in self.lst.messages(ri.ACTION)
+            if a.source == Action.SOURCE_FIRMWARE and a.reason != Action.REASON_STALE
+        ]
+
+    def stale_stops(self, after: float) -> list:
+        from navhd.ros import interface as ri
+        from navhd_msgs.msg import Action
+
+        return [a for t, a in self.lst.timed(ri.ACTION)
+                if t > after and a.reason == Action.REASON_STALE
+                and a.source == Action.SOURCE_FIRMWARE]
+
+
+@contextlib.contextmanager
+def mirror(tmp_path: Path, checkpoint: Path | None = None) -> Iterator[Mirror]:
+    """bridge_node (and policy_node, given a checkpoint) on a fresh peer; yields once the
+    robot's frames, their Actions and Telemetry come through."""
+    from qemu_board import free_port
     from rosgraph import listener, nodes
     from sensor_msgs.msg import Range
     from test_bridge_peer import FakeFirmware, PtyPort
+    from zenoh_tap import ZenohTap
 
     from navhd.layout import default_layout, save_layout
     from navhd.ros import interface as ri
-    from navhd.wire import Action as WireAction
-    from navhd.wire import cobs_encode
-    from navhd_msgs.msg import (
-        Action,
-        ModelUpdate,
-        RangeArray,
-        SensorLayout,
-        Telemetry,
-    )
+    from navhd_msgs.msg import Action, RangeArray, SensorLayout, Telemetry
 
     layout_file = tmp_path / "layout.yaml"
     save_layout(default_layout(), layout_file)
@@ -94,153 +127,159 @@ def test_mirror_mode_publishes_the_robots_frames_and_fails_safe(untrained_checkp
         "zenoh_listen": [f"tcp/127.0.0.1:{zport}"],
         "zenoh_multicast_scouting": False,
     }
-    policy = {"model": str(untrained_checkpoint), "timeout": 0.5}
+    specs = [("navhd", "bridge_node", bridge)]
+    if checkpoint is not None:
+        specs.append(("navhd", "policy_node", {"model": str(checkpoint), "timeout": 0.5}))
     try:
-        with (
-            nodes(("navhd", "bridge_node", bridge), ("navhd", "policy_node", policy)) as procs,
-            listener() as lst,
-        ):
-            bridge_proc = procs[0]
-            from test_bridge_qemu import ZenohTap
-
-            tap = ZenohTap(f"tcp/127.0.0.1:{zport}", "navhd_test")
-            for msg_type, topic, qos in [
-                (RangeArray, ri.RANGE_ARRAY, ri.SENSOR_QOS),
-                (Range, ri.range_topic("sonar_right"), ri.SENSOR_QOS),
-                (Action, ri.ACTION, ri.COMMAND_QOS),
-                (Telemetry, ri.TELEMETRY, ri.STATUS_QOS),
-                (Telemetry, "bridge_node/telemetry", ri.STATUS_QOS),
-                (SensorLayout, ri.SENSOR_LAYOUT, ri.LATCHED_QOS),
-            ]:
-                lst.subscribe(msg_type, topic, qos)
-            updates = lst.publisher(ModelUpdate, ri.MODEL_UPDATE, ri.LATCHED_QOS)
-
-            def fw_actions() -> list:
-                return [
-                    a
-                    for a in lst.messages(ri.ACTION)
-                    if a.source == Action.SOURCE_FIRMWARE and a.reason != Action.REASON_STALE
-                ]
-
-            lst.wait_for(
-                lambda: (
-                    len(fw_actions()) >= 5
-                    and lst.messages(ri.range_topic("sonar_right"))
-                    and lst.messages(ri.TELEMETRY)
-                ),
-                30,
-                "mirrored frames",
-                procs,
-            )
-            # The robot's frames: host stamps, the layout's version, each sensor on its topic.
-            frame = lst.messages(ri.RANGE_ARRAY)[-1]
-            assert frame.layout_version == 1 and frame.header.frame_id == "base_link"
-            assert frame.header.stamp.sec > 1_000_000_000
-            assert list(frame.ranges)[:3] == [2.0, float("inf"), 1.5]
-            r3 = lst.messages(ri.range_topic("sonar_right"))[-1]
-            spec = default_layout().sensors[3]
-            assert r3.range == pytest.approx(0.8) and r3.header.frame_id == "sonar_right"
-            assert r3.max_range == pytest.approx(spec.max_range)
-            assert lst.messages(ri.SENSOR_LAYOUT)[-1].sensors[3].frame_id == "sonar_right"
-            # The firmware's Action names its frame by the same host stamp...
-            stamps = {
-                (f.header.stamp.sec, f.header.stamp.nanosec) for f in lst.messages(ri.RANGE_ARRAY)
-            }
-            assert (
-                sum((a.header.stamp.sec, a.header.stamp.nanosec) in stamps for a in fw_actions())
-                >= 3
-            )
-            # ...and policy_node on the host answers the mirrored frames too (robot_bridge).
-            lst.wait_for(
-                lambda: any(
-                    a.source == Action.SOURCE_POLICY and a.reason == Action.REASON_GREEDY
-                    for a in lst.messages(ri.ACTION)
-                ),
-                20,
-                "policy_node greedy actions on mirrored frames",
-                procs,
-            )
-            lst.wait_for(lambda: tap.decoded(tap.keys.range_array, RangeArray), 5, "zenoh frames")
-            assert tap.decoded(tap.keys.range_array, RangeArray)[-1].layout_version == 1
-
-            # Corrupt frames: counted by the bridge, reported, nothing lost after them.
-            body = struct.pack("<BBH", WireAction.TYPE_ID, 0, 31) + WireAction().encode()
-            bad_crc = cobs_encode(body + struct.pack("<I", zlib.crc32(body) ^ 1)) + b"\x00"
-            fw.send_raw(bad_crc * 2)
-            lst.wait_for(
-                lambda: (
-                    lst.messages("bridge_node/telemetry")
-                    and lst.messages("bridge_node/telemetry")[-1].crc_errors == 2
-                ),
-                5,
-                "2 CRC errors in the bridge telemetry",
-                procs,
-            )
-            assert lst.messages("bridge_node/telemetry")[-1].frames_dropped >= 2
-            lst.wait_for(lambda: "bad_crc 2" in bridge_proc.output, 5, "the diagnostic line")
-
-            # Commands that are not for the firmware, or not valid, are refused with a reason.
-            from rclpy.serialization import serialize_message
-
-            before = len(fw.received)
-            tap.z.put(tap.keys.cmd_range_array, serialize_message(RangeArray(ranges=[1.0] * 8)))
-            updates.publish(
-                ModelUpdate(
-                    model_version=4, format=ModelUpdate.FORMAT_CHECKPOINT, data=b"ckpt", crc32=0
+        with nodes(*specs) as procs, listener() as lst:
+            tap = ZenohTap(f"tcp/127.0.0.1:{zport}", ROBOT)
+            try:
+                for msg_type, topic, qos in [
+                    (RangeArray, ri.RANGE_ARRAY, ri.SENSOR_QOS),
+                    (Range, ri.range_topic("sonar_right"), ri.SENSOR_QOS),
+                    (Action, ri.ACTION, ri.COMMAND_QOS),
+                    (Telemetry, ri.TELEMETRY, ri.STATUS_QOS),
+                    (Telemetry, "bridge_node/telemetry", ri.STATUS_QOS),
+                    (SensorLayout, ri.SENSOR_LAYOUT, ri.LATCHED_QOS),
+                ]:
+                    lst.subscribe(msg_type, topic, qos)
+                running = Mirror(port, fw, sonar, procs, lst, tap)
+                running.wait_for(
+                    lambda: (
+                        len(running.fw_actions()) >= 5
+                        and lst.messages(ri.range_topic("sonar_right"))
+                        and lst.messages(ri.TELEMETRY)
+                        and tap.samples  # the zenoh session is up both ways
+                    ),
+                    30,
+                    "mirrored frames on ROS and zenoh",
                 )
-            )
-            lst.wait_for(
-                lambda: (
-                    "needs mode host_driven" in bridge_proc.output
-                    and "not for the firmware" in bridge_proc.output
-                ),
-                5,
-                "refusals",
-                procs,
-            )
-            assert not any(f.msg_type == 2 for f in fw.received[before:])
-
-            # The port vanishes: one log line, STOP (source firmware, reason stale) while down.
-            sonar.pause.set()
-            port.unplug()
-            t_gone = time.monotonic()
-            lst.wait_for(
-                lambda: any(
-                    t > t_gone
-                    and a.reason == Action.REASON_STALE
-                    and a.source == Action.SOURCE_FIRMWARE
-                    for t, a in lst.timed(ri.ACTION)
-                ),
-                5,
-                "the STOP",
-                procs,
-            )
-            time.sleep(1.0)
-            assert bridge_proc.output.count("link down") == 1
-            # It comes back under the same name: relinked, frames flow again.
-            port.replug()
-            sonar.pause.clear()
-            t_back = time.monotonic()
-            lst.wait_for(
-                lambda: any(t > t_back for t, _ in lst.timed(ri.RANGE_ARRAY)),
-                10,
-                "frames after the replug",
-                procs,
-            )
-            assert "link up after" in bridge_proc.output
-            tap.z.close()
-            # Ctrl-C ends it cleanly: link thread, uploader and zenoh session closed.
-            assert bridge_proc.stop() == 0, bridge_proc.output
-            assert "Traceback" not in bridge_proc.output
+                yield running
+            finally:
+                tap.close()
     finally:
         sonar.close()
         fw.close()
         port.unplug()
 
 
-def free_port() -> int:
-    import socket
+def test_the_robots_frames_are_published_with_host_stamps(tmp_path):
+    """Host stamps, the layout's version, each sensor on its topic, the Action of each frame."""
+    from navhd.layout import default_layout
+    from navhd.ros import interface as ri
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    with mirror(tmp_path) as m:
+        lst = m.lst
+        frame = lst.messages(ri.RANGE_ARRAY)[-1]
+        assert frame.layout_version == 1 and frame.header.frame_id == "base_link"
+        assert frame.header.stamp.sec > 1_000_000_000
+        assert list(frame.ranges)[:3] == SONAR_RANGES[:3]
+        r3 = lst.messages(ri.range_topic("sonar_right"))[-1]
+        spec = default_layout().sensors[3]
+        assert r3.range == pytest.approx(0.8) and r3.header.frame_id == "sonar_right"
+        assert r3.max_range == pytest.approx(spec.max_range)
+        assert lst.messages(ri.SENSOR_LAYOUT)[-1].sensors[3].frame_id == "sonar_right"
+
+        # The firmware's Action names its frame by the same host stamp.
+        def stamped() -> int:
+            stamps = {(f.header.stamp.sec, f.header.stamp.nanosec)
+                      for f in lst.messages(ri.RANGE_ARRAY)}
+            return sum((a.header.stamp.sec, a.header.stamp.nanosec) in stamps
+                       for a in m.fw_actions())
+
+        m.wait_for(lambda: stamped() >= 3, 10, "3 firmware actions naming their frame")
+
+
+def test_the_robots_frames_are_mirrored_on_zenoh(tmp_path):
+    from navhd_msgs.msg import RangeArray
+
+    with mirror(tmp_path) as m:
+        tap = m.tap
+        m.wait_for(lambda: tap.decoded(tap.keys.range_array, RangeArray), 5, "zenoh frames")
+        assert tap.decoded(tap.keys.range_array, RangeArray)[-1].layout_version == 1
+
+
+def test_policy_node_answers_the_mirrored_frames(tmp_path, untrained_checkpoint):
+    """robot_bridge: the robot senses, policy_node on the host answers."""
+    from navhd.ros import interface as ri
+    from navhd_msgs.msg import Action
+
+    with mirror(tmp_path, untrained_checkpoint) as m:
+        m.wait_for(
+            lambda: any(
+                a.source == Action.SOURCE_POLICY and a.reason == Action.REASON_GREEDY
+                for a in m.lst.messages(ri.ACTION)
+            ),
+            30,
+            "policy_node greedy actions on mirrored frames",
+        )
+
+
+def test_corrupt_frames_are_counted_and_reported(tmp_path):
+    from navhd.wire import Action as WireAction
+    from navhd.wire import cobs_encode
+
+    with mirror(tmp_path) as m:
+        body = struct.pack("<BBH", WireAction.TYPE_ID, 0, 31) + WireAction().encode()
+        bad_crc = cobs_encode(body + struct.pack("<I", zlib.crc32(body) ^ 1)) + b"\x00"
+        m.fw.send_raw(bad_crc * 2)
+
+        def bridge_telemetry():
+            return m.lst.messages("bridge_node/telemetry")[-1:]
+
+        m.wait_for(lambda: [t for t in bridge_telemetry() if t.crc_errors == 2], 5,
+                   "2 CRC errors in the bridge telemetry")
+        assert bridge_telemetry()[0].frames_dropped >= 2
+        m.wait_for(lambda: "bad_crc 2" in m.bridge.output, 5, "the diagnostic line")
+        # nothing lost after them: frames and their Actions keep coming
+        n = len(m.fw_actions())
+        m.wait_for(lambda: len(m.fw_actions()) >= n + 3, 5, "3 more firmware actions")
+
+
+def test_commands_not_for_the_firmware_are_refused_with_a_reason(tmp_path):
+    from waiting import resend_until
+
+    from navhd.ros import interface as ri
+    from navhd_msgs.msg import ModelUpdate, RangeArray
+
+    with mirror(tmp_path) as m:
+        before = len(m.fw.received)
+        resend_until(lambda: m.tap.put(m.tap.keys.cmd_range_array, RangeArray(ranges=[1.0] * 8)),
+                     lambda: "needs mode host_driven" in m.bridge.output, 10,
+                     "the zenoh frame refused", m.procs, period=0.5)
+        updates = m.lst.publisher(ModelUpdate, ri.MODEL_UPDATE, ri.LATCHED_QOS)
+        updates.publish(  # latched and reliable: sent once
+            ModelUpdate(model_version=4, format=ModelUpdate.FORMAT_CHECKPOINT, data=b"ckpt",
+                        crc32=0)
+        )
+        m.wait_for(lambda: "not for the firmware" in m.bridge.output, 10,
+                   "the checkpoint update refused")
+        assert not any(f.msg_type == 2 for f in m.fw.received[before:])
+
+
+def test_unplugging_fails_safe_and_replugging_relinks(tmp_path):
+    """The port vanishes: one log line, STOP (source firmware, reason stale) while down; it comes
+    back under the same name: relinked, frames flow again."""
+    from navhd.ros import interface as ri
+
+    with mirror(tmp_path) as m:
+        m.sonar.pause.set()
+        m.port.unplug()
+        t_gone = time.monotonic()
+        # STOPs come every 0.5 s while down: 3 span ~1 s, several reconnect attempts (0.3 s max).
+        m.wait_for(lambda: len(m.stale_stops(t_gone)) >= 3, 10, "3 fail-safe STOPs")
+        assert m.bridge.output.count("link down") == 1
+        m.port.replug()
+        m.sonar.pause.clear()
+        t_back = time.monotonic()
+        m.wait_for(lambda: any(t > t_back for t, _ in m.lst.timed(ri.RANGE_ARRAY)), 10,
+                   "frames after the replug")
+        assert "link up after" in m.bridge.output
+
+
+def test_ctrl_c_stops_the_mirror_bridge_cleanly(tmp_path):
+    """Link thread, uploader and zenoh session closed."""
+    with mirror(tmp_path) as m:
+        m.tap.close()
+        assert m.bridge.stop() == 0, m.bridge.output
+        assert "Traceback" not in m.bridge.output

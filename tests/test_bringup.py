@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -17,12 +16,16 @@ from navhd_bringup.scenarios import NodeSpec
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
+NAMESPACE = "/navhd_test_bringup"
+
+
+def bringup_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "navhd_bringup", "bringup", *args, "--namespace", NAMESPACE]
+
+
 def bringup(*args: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "navhd_bringup", "bringup", *args, "--namespace", "/navhd_test_bringup"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
+        bringup_command(*args), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
 
 
@@ -104,12 +107,31 @@ def test_wait_until_up_does_not_wait_for_an_optional_node_that_exited():
 
 
 def test_ctrl_c_stops_every_node(untrained_checkpoint):
-    proc = bringup("sim_policy", "--set", f"policy_node.model={untrained_checkpoint}")
-    time.sleep(8)
-    proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 0, out
-    assert out.count("exited with") == 2
+    from rosgraph import Process, listener
+
+    from navhd.ros import interface as ri
+    from navhd_msgs.msg import Action
+
+    with listener(namespace=NAMESPACE) as lst:
+        lst.subscribe(Action, ri.ACTION, ri.COMMAND_QOS)
+        proc = Process(bringup_command("sim_policy", "--set",
+                                       f"policy_node.model={untrained_checkpoint}"),
+                       name="navhd bringup")
+        try:
+            # Up and working: both nodes' start lines, then the policy driving the sim.
+            lst.wait_for(lambda: "[sim_node]" in proc.output and "model navhd v1" in proc.output,
+                         90, "the sim's and the policy's start lines", [proc])
+            lst.wait_for(
+                lambda: sum(a.reason == Action.REASON_GREEDY for a in lst.messages(ri.ACTION))
+                >= 5,
+                60,
+                "5 of the policy's greedy actions",
+                [proc],
+            )
+        finally:
+            code = proc.stop(timeout=60)  # SIGINT, as Ctrl-C in its terminal
+    assert code == 0, proc.output
+    assert proc.output.count("exited with") == 2
 
 
 def test_a_dying_node_stops_the_scenario():

@@ -17,28 +17,37 @@ def policy(untrained_checkpoint):
     from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, ModelUpdate, RangeArray
 
-    params = {"model": str(untrained_checkpoint), "timeout": 0.5, "max_unknown": 2}
+    # unsigned hot swap (the development switch); signed updates: tests/test_policy_security.py
+    params = {"model": str(untrained_checkpoint), "timeout": 0.5, "max_unknown": 2,
+              "allow_unsigned_models": True}
     with nodes(("navhd", "policy_node", params)) as procs, listener() as lst:
         lst.subscribe(Action, ri.ACTION, ri.COMMAND_QOS)
         lst.frames = lst.publisher(RangeArray, ri.RANGE_ARRAY, ri.SENSOR_QOS)
         lst.updates = lst.publisher(ModelUpdate, ri.MODEL_UPDATE, ri.LATCHED_QOS)
         lst.procs = procs
-        # Wait until the node is up and hears us: it answers frames with actions.
-        lst.wait_for(lambda: send_until_answered(lst, [1.0] * 8), 30, "a first action", procs)
+        wait_until_answering(lst, procs, 60)  # policy_node imports torch: slow when cold
         yield lst
 
 
-def send_until_answered(lst, ranges, layout_version=1) -> bool:
-    from navhd_msgs.msg import RangeArray
+def wait_until_answering(lst, procs, timeout: float) -> None:
+    """Until the node is up and hears `lst.frames`: it answers a frame (resent, best effort)
+    with an action that is not a STALE heartbeat."""
+    from waiting import resend_until
 
-    before = len(lst.messages("action"))
-    frame = RangeArray(layout_version=layout_version, ranges=[float(r) for r in ranges])
-    frame.header.stamp = lst.node.get_clock().now().to_msg()
-    lst.frames.publish(frame)
-    import time
+    from navhd_msgs.msg import Action, RangeArray
 
-    time.sleep(0.05)
-    return any(a.reason != 2 for a in lst.messages("action")[before:])  # not a STALE heartbeat
+    def send() -> None:
+        frame = RangeArray(layout_version=1, ranges=[1.0] * 8)
+        frame.header.stamp = lst.node.get_clock().now().to_msg()
+        lst.frames.publish(frame)
+
+    resend_until(
+        send,
+        lambda: any(a.reason != Action.REASON_STALE for a in lst.messages("action")),
+        timeout,
+        "a first action",
+        procs,
+    )
 
 
 def answers_to(lst, ranges, layout_version=1, n=1):
@@ -128,10 +137,10 @@ def test_model_update_is_hot_swapped_and_bad_ones_refused(policy, untrained_chec
         policy.wait_for(lambda: expect in policy.procs[0].output, 10, expect, policy.procs)
 
     crc = zlib.crc32(data)
-    update(5, data[:-10], crc=zlib.crc32(data[:-10]), expect="v5: checkpoint refused")
-    update(6, data, crc=crc ^ 1, expect="v6: CRC mismatch")
-    update(7, data, fmt=ModelUpdate.FORMAT_FIXED_POINT, expect="v7: format 2")
-    update(1, data, expect="v1: version 1 is not newer")
+    update(5, data[:-10], crc=zlib.crc32(data[:-10]), expect="v5 (invalid model): checkpoint refused")
+    update(6, data, crc=crc ^ 1, expect="v6 (crc mismatch): CRC mismatch")
+    update(7, data, fmt=ModelUpdate.FORMAT_FIXED_POINT, expect="v7 (wrong format): format 2")
+    update(1, data, expect="v1 (not newer)")
     assert answers_to(policy, [2.0] * 8).model_version == 1
     update(8, data, expect="hot-swapped to model v8")
     assert answers_to(policy, [2.0] * 8).model_version == 8
@@ -140,10 +149,9 @@ def test_model_update_is_hot_swapped_and_bad_ones_refused(policy, untrained_chec
 
 def test_per_sensor_range_topics_are_synchronized_into_frames(untrained_checkpoint):
     """Robots that publish one sensor_msgs/Range per sonar: a complete set makes one frame."""
-    import time
-
     from rosgraph import listener, nodes
     from sensor_msgs.msg import Range
+    from waiting import resend_until
 
     from navhd.layout import default_layout
     from navhd.ros import interface as ri
@@ -177,14 +185,26 @@ def test_per_sensor_range_topics_are_synchronized_into_frames(untrained_checkpoi
         def answered(stamp):
             return [a for a in lst.messages(ri.ACTION) if a.header.stamp == stamp]
 
-        deadline = time.monotonic() + 30  # until the node is up and matched
-        while not any(a.reason == Action.REASON_GREEDY for a in lst.messages(ri.ACTION)):
-            assert time.monotonic() < deadline, f"no answer:\n{procs[0].output}"
-            send_set([2.0] * 8)
-            time.sleep(0.2)
+        resend_until(
+            lambda: send_set([2.0] * 8),
+            lambda: any(a.reason == Action.REASON_GREEDY for a in lst.messages(ri.ACTION)),
+            30,
+            "the node up and matched: an answer",
+            procs,
+            period=0.2,
+        )
         stamp = send_set([1.5] * 8)
         lst.wait_for(lambda: answered(stamp), 5, "the answer to a full set", procs)
         assert answered(stamp)[0].reason == Action.REASON_GREEDY
+        n_before = len(lst.messages(ri.ACTION))
         incomplete = send_set([1.0] * 8, skip={layout.sensors[3].frame_id})
-        time.sleep(1.0)
+        # The node's watchdog says no frame came: a STALE stop after the incomplete set. Had
+        # the set made a frame, its answer would be before that STOP on the same topic.
+        lst.wait_for(
+            lambda: any(a.reason == Action.REASON_STALE
+                        for a in lst.messages(ri.ACTION)[n_before:]),
+            5,
+            "the fail-safe STOP of a node without frames",
+            procs,
+        )
         assert not answered(incomplete), "a frame was made without sensor 3"

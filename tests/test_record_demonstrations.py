@@ -7,8 +7,6 @@ Transitions.
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -22,17 +20,22 @@ RUN_ACTIONS = 160
 
 @pytest.fixture(scope="module")
 def bags(tmp_path_factory):
-    from rosgraph import listener, nodes
+    from recorded import recorded
+    from rosgraph import NAMESPACE, listener, nodes
+    from waiting import wait_for
 
     from navhd.ros import interface as ri
-    from navhd_msgs.msg import Action
+    from navhd_msgs.msg import Action, Transition
 
     out = tmp_path_factory.mktemp("demo_bags")
+    storages = ("mcap", "sqlite3")
     recorders = [("navhd", "recorder_node", {"topics": TOPICS, "output": str(out / s),
-                                             "storage": s, "discovery_period": 0.2})
-                 for s in ("mcap", "sqlite3")]
+                                             "storage": s, "discovery_period": 0.2,
+                                             "flush_interval": 0.25})
+                 for s in storages]
     with nodes(*recorders) as recs, listener() as lst:
         lst.subscribe(Action, ri.ACTION, ri.COMMAND_QOS)
+        lst.subscribe(Transition, ri.TRANSITION, ri.TRANSITION_QOS)
         # The demonstrator first: a sim started beside it streams frames nobody answers for as
         # long as the demonstrator's imports take (seconds on a cold fresh clone).
         with nodes(("navhd", "demonstrator_node", {})) as demo:
@@ -42,11 +45,28 @@ def bags(tmp_path_factory):
                 drivers = demo + sim
                 lst.wait_for(lambda: len(lst.messages(ri.ACTION)) >= RUN_ACTIONS, 120,
                              f"{RUN_ACTIONS} of the demonstrator's actions", drivers + recs)
+                # The run is on the recorders' disks once the Action and Transition the listener
+                # heard last are: waited for while their publishers live (a reliable writer that
+                # exits cannot resend what a busy reader missed).
+                last = {f"{NAMESPACE}/{topic}": (msg_type, stamp_of(lst.messages(topic)[-1]))
+                        for topic, msg_type in ((ri.ACTION, Action), (ri.TRANSITION, Transition))}
+
+                def holds_the_run(storage: str) -> bool:
+                    held = recorded(out / storage, {t: m for t, (m, _s) in last.items()})
+                    return all(stamp in {stamp_of(m) for m in held[t]}
+                               for t, (_m, stamp) in last.items())
+
+                wait_for(lambda: all(holds_the_run(s) for s in storages), 15,
+                         "the run's last Action and Transition on disk in both bags",
+                         drivers + recs, poll=0.25)
                 assert all(p.alive() for p in drivers + recs)
-        time.sleep(0.5)  # the last messages reach the recorders before they close
     for r in recs:
         assert r.proc.returncode == 0 and "closed" in r.output, r.output
     return out
+
+
+def stamp_of(msg) -> tuple[int, int]:
+    return msg.header.stamp.sec, msg.header.stamp.nanosec
 
 
 def key(obs: np.ndarray) -> tuple:
@@ -158,6 +178,7 @@ def test_sqlite3_bag_holds_the_same_run(bags):
 def test_demonstrator_node_answers_each_fitting_frame_and_skips_the_rest():
     """Frames from this test: answers equal the in-process rules; misfits are skipped, logged."""
     from rosgraph import listener, nodes
+    from waiting import resend_until
 
     from navhd.demonstrator import ScriptedDemonstrator
     from navhd.layout import default_layout
@@ -176,33 +197,38 @@ def test_demonstrator_node_answers_each_fitting_frame_and_skips_the_rest():
         lst.subscribe(Action, ri.ACTION, ri.COMMAND_QOS)
         lst.publisher(SensorLayout, ri.SENSOR_LAYOUT, ri.LATCHED_QOS).publish(msg)
         pub = lst.publisher(RangeArray, ri.RANGE_ARRAY, ri.SENSOR_QOS)
-        lst.wait_for(lambda: "driving with layout" in procs[0].output
-                     and pub.get_subscription_count() == 1, 60, "the layout", procs)
-        time.sleep(0.3)  # the subscription's match settles on both sides
+        lst.wait_for(lambda: "driving with layout" in procs[0].output, 60, "the layout", procs)
 
-        def send(ranges, version=layout.version, sec=0):
-            frame = RangeArray(layout_version=version, ranges=[float(r) for r in ranges])
-            frame.header.stamp.sec = sec
-            pub.publish(frame)
-            time.sleep(0.05)
+        def frame(ranges, version=layout.version, sec=0, nanosec=0):
+            msg = RangeArray(layout_version=version, ranges=[float(r) for r in ranges])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            return msg
 
-        send([1.0] * 5, sec=1)                 # wrong length
-        send([1.0] * 8, version=9, sec=2)      # another layout
+        def answered(sec: int) -> list:
+            return [a for a in lst.messages(ri.ACTION) if a.header.stamp.sec == sec]
+
+        # Until a probe is answered the match may be one-sided (best effort drops the frames).
+        # Everything ahead is clear in a probe: no turn starts, the rules' state stays fresh.
+        probes = iter(range(10**6))
+        resend_until(lambda: pub.publish(frame([4.0] * 8, nanosec=next(probes))),
+                     lambda: answered(0), 30, "an answer to a probe", procs)
+        pub.publish(frame([1.0] * 5, sec=1))              # wrong length
+        pub.publish(frame([1.0] * 8, version=9, sec=2))   # another layout
         for i, ranges in enumerate(frames):
-            send(ranges, sec=100 + i)
-        lst.wait_for(lambda: len(lst.messages(ri.ACTION)) >= len(frames) - 1, 10,
-                     "the answers", procs)
-        time.sleep(0.3)
-        assert procs[0].alive()
+            # one at a time, each resent until answered (the sensor queue keeps 5)
+            resend_until(lambda r=ranges, s=100 + i: pub.publish(frame(r, sec=s)),
+                         lambda s=100 + i: answered(s), 10, f"the answer to frame {i}", procs,
+                         period=2.0)
+        lst.wait_for(lambda: "frames fit again after" in procs[0].output, 10,
+                     "the end of the bad run logged", procs)
     answers = {a.header.stamp.sec: a for a in lst.messages(ri.ACTION)}
     assert 1 not in answers and 2 not in answers
     assert procs[0].output.count("not answering") == 1  # one line for the run of bad frames
     demo = ScriptedDemonstrator(layout)
     for i, ranges in enumerate(frames):
         expected = demo.act(np.asarray(ranges, np.float64), normalized=False)
-        if 100 + i in answers:  # best effort: a frame may be lost on a busy machine
-            got = answers[100 + i]
-            assert got.action == expected, i
-            assert got.source == Action.SOURCE_DEMONSTRATOR
-            assert got.reason == Action.REASON_COMMANDED
+        got = answers[100 + i]
+        assert got.action == expected, i
+        assert got.source == Action.SOURCE_DEMONSTRATOR
+        assert got.reason == Action.REASON_COMMANDED
     assert answers[105].action in (Action.FORWARD_LEFT, Action.FORWARD_RIGHT)

@@ -10,6 +10,7 @@ import termios
 import threading
 import time
 
+import numpy as np
 import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -73,21 +74,30 @@ def test_keys_drive_and_the_terminal_comes_back():
             # Each key is published at once, not at the next 2 Hz tick.
             for keys, expected in ((b"w", Action.FORWARD), (b"\x1b[D", Action.FORWARD_LEFT),
                                    (b"d", Action.FORWARD_RIGHT), (b" ", Action.STOP)):
-                time.sleep(0.3)
                 n, sent = len(timed()), time.monotonic()
                 os.write(master, keys)
                 lst.wait_for(lambda n=n, e=expected: any(
                     m.action == e for _t, m in timed()[n:]), 5, f"action {expected}")
                 arrived = next(t for t, m in timed()[n:] if m.action == expected)
                 assert arrived - sent < 0.25, f"{keys!r} took {arrived - sent:.3f} s"
+            # The action in force repeats at 2 Hz: the key's own, then three ticks.
+            n = len(timed())
             os.write(master, b"w")
-            time.sleep(1.2)  # the action in force repeats at 2 Hz
-            recent = [m.action for t, m in timed() if t > time.monotonic() - 1.0]
-            assert recent and set(recent) == {Action.FORWARD} and len(recent) <= 4
+
+            def since_key() -> list:  # (a tick of STOP may come before the key is read)
+                got = timed()[n:]
+                first = [i for i, (_t, m) in enumerate(got) if m.action == Action.FORWARD][:1]
+                return got[first[0]:] if first else []
+
+            lst.wait_for(lambda: len(since_key()) >= 4, 10, "three 2 Hz repeats of FORWARD")
+            after = since_key()
+            assert {m.action for _t, m in after} == {Action.FORWARD}
+            ticks = np.diff([t for t, _m in after[1:]])
+            assert (ticks > 0.35).all(), ticks  # a 2 Hz timer, not a burst
             os.write(master, b"q")
             assert proc.wait(15) == 0, output.decode(errors="replace")
-            time.sleep(0.3)
-            assert timed()[-1][1].action == Action.STOP  # it left the robot standing
+            # it left the robot standing: its last word (reliable, sent before it exited)
+            lst.wait_for(lambda: timed()[-1][1].action == Action.STOP, 5, "the parting STOP")
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, 9)
@@ -102,12 +112,17 @@ def test_navhd_record_teleop_drives_the_sim_and_records_it(tmp_path):
     """`navhd record --source teleop`: sim + recorder in the background, teleop on this tty."""
     import sys
 
+    from rosgraph import listener
+
     from navhd.bags import read_imitation
+    from navhd.ros import interface as ri
+    from navhd_msgs.msg import Action, Transition
 
     bag = tmp_path / "teleop_bag"
+    namespace = "/navhd_test_teleop"
     master, slave = os.openpty()
     proc = subprocess.Popen([sys.executable, "-m", "navhd_bringup", "record", "--source", "teleop",
-                             "--out", str(bag), "--namespace", "/navhd_test_teleop"],
+                             "--out", str(bag), "--namespace", namespace],
                             stdin=slave, stdout=slave, stderr=slave, start_new_session=True)
     output = bytearray()
 
@@ -122,15 +137,31 @@ def test_navhd_record_teleop_drives_the_sim_and_records_it(tmp_path):
             output.extend(chunk)
 
     threading.Thread(target=drain, daemon=True).start()
+
+    class Record:  # what waiting.wait_for watches
+        name = "navhd record"
+
+        def alive(self) -> bool:
+            return proc.poll() is None
+
+        @property
+        def output(self) -> str:
+            return output.decode(errors="replace")
+
+    record = [Record()]
     try:
-        deadline = time.monotonic() + 60
-        while b"recording /navhd_test_teleop/action" not in output:
-            assert time.monotonic() < deadline, output.decode(errors="replace")[-3000:]
-            assert proc.poll() is None, output.decode(errors="replace")[-3000:]
-            time.sleep(0.2)
-        for key in "w" * 6 + "a" * 4 + "d" * 4:  # one key a sim step
-            os.write(master, key.encode())
-            time.sleep(0.2)
+        with listener(namespace=namespace) as lst:
+            lst.subscribe(Transition, ri.TRANSITION, ri.TRANSITION_QOS)
+            lst.wait_for(lambda: f"recording {namespace}/action" in record[0].output, 60,
+                         "the recorder recording teleop's actions", record)
+            for key, action in [("w", Action.FORWARD)] * 6 + [("a", Action.FORWARD_LEFT)] * 4 \
+                    + [("d", Action.FORWARD_RIGHT)] * 4:
+                n = len(lst.messages(ri.TRANSITION))
+                os.write(master, key.encode())
+                # one key a sim step: the sim took a step with it
+                lst.wait_for(lambda n=n, a=action: any(
+                    t.action == a for t in lst.messages(ri.TRANSITION)[n:]), 10,
+                    f"a sim step with action {action}", record)
         os.write(master, b"q")
         assert proc.wait(timeout=60) == 0, output.decode(errors="replace")[-3000:]
     finally:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import re
-import socket
 
 import pytest
 
@@ -39,7 +38,7 @@ def test_import_report_is_parsed():
 
 def test_policy_node_answers_without_loading_the_simulator(untrained_checkpoint, monkeypatch):
     from rosgraph import listener, nodes
-    from test_policy_node import send_until_answered
+    from test_policy_node import wait_until_answering
 
     from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, RangeArray
@@ -49,18 +48,13 @@ def test_policy_node_answers_without_loading_the_simulator(untrained_checkpoint,
     with nodes(("navhd", "policy_node", params)) as procs, listener() as lst:
         lst.subscribe(Action, ri.ACTION, ri.COMMAND_QOS)
         lst.frames = lst.publisher(RangeArray, ri.RANGE_ARRAY, ri.SENSOR_QOS)
-        lst.wait_for(lambda: send_until_answered(lst, [1.0] * 8), 60, "a first action", procs)
+        wait_until_answering(lst, procs, 60)
         assert procs[0].stop() == 0, procs[0].output[-3000:]
     assert_simulator_free(procs[0])
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_bridge_node_runs_its_link_without_loading_the_simulator(monkeypatch):
+    from qemu_board import free_port
     from rosgraph import listener, nodes
 
     monkeypatch.setenv("PYTHONPROFILEIMPORTTIME", "1")
@@ -71,7 +65,7 @@ def test_bridge_node_runs_its_link_without_loading_the_simulator(monkeypatch):
             "handshake_timeout": 0.5,
             "reconnect_max": 0.5,
             "zenoh_mode": "peer",
-            "zenoh_listen": [f"tcp/127.0.0.1:{_free_port()}"],
+            "zenoh_listen": [f"tcp/127.0.0.1:{free_port()}"],
             "zenoh_multicast_scouting": False,
         }
         with nodes(("navhd", "bridge_node", params)) as procs, listener() as lst:

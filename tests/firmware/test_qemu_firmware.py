@@ -10,7 +10,7 @@ import zlib
 
 import numpy as np
 import pytest
-from fw_support import build_image, shipped_blob
+from qemu_board import build_image, shipped_blob
 
 from navhd.export.fixed_point import decide, from_blob, to_blob
 from navhd.wire import Action, Hello, ModelChunk, RangeArray, Stamp, Telemetry
@@ -68,8 +68,9 @@ def test_answers_match_reference_and_telemetry_streams(qemu_link):
     # one corrupt frame, then the next Telemetry reports it
     bad = bytearray(RangeArray(ranges=[1.0] * 8).encode())
     link.send_raw(b"\x05\x02\x01\x2d\x00" + bytes(bad[:5]) + b"\x00")
-    t1 = link.expect(Telemetry.TYPE_ID, timeout=2.5).fields
-    t2 = link.expect(Telemetry.TYPE_ID, timeout=2.5).fields
+    # About once a second by the firmware's clock; QEMU on a busy host may lag the host's.
+    t1 = link.expect(Telemetry.TYPE_ID, timeout=5.0).fields
+    t2 = link.expect(Telemetry.TYPE_ID, timeout=5.0).fields
     assert t2.uptime_ms > t1.uptime_ms
     assert 700 <= t2.uptime_ms - t1.uptime_ms <= 1600  # about once a second
     assert t2.frames_received == 60
@@ -162,7 +163,7 @@ def test_baseline_kernels_bit_exact_under_unicorn():
     import subprocess
     import sys
 
-    from fw_support import REPO
+    from qemu_board import REPO
 
     from navhd.export.baselines import dnn_infer, reacthd_infer, seeded_baselines
     from navhd.export.thumbcount import ThumbRunner

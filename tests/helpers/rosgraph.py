@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from ament_index_python.packages import get_package_prefix
+from waiting import wait_for
 
 NAMESPACE = "/navhd_test"
 
@@ -36,21 +37,21 @@ def node_command(
     return cmd
 
 
-class NodeProcess:
-    """One node in a subprocess; its output is kept for assertions and failure messages."""
+class Process:
+    """A command in a subprocess (its own session); its output lines are kept, as they come, for
+    waits (`wait_for(lambda: "up" in p.output, ...)`), assertions and failure messages."""
 
-    def __init__(
-        self, package: str, executable: str, params: dict | None = None, namespace: str = NAMESPACE
-    ) -> None:
-        self.name = executable
+    def __init__(self, cmd: list[str], name: str | None = None, **popen) -> None:
+        self.name = name or Path(cmd[0]).name
         self.lines: list[str] = []
         self.proc = subprocess.Popen(
-            node_command(package, executable, params, namespace),
+            cmd,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
             bufsize=1,
             start_new_session=True,
+            **popen,
         )
         self._pump = threading.Thread(target=self._read, daemon=True)
         self._pump.start()
@@ -67,6 +68,7 @@ class NodeProcess:
         return self.proc.poll() is None
 
     def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT (Ctrl-C) to its process group, SIGKILL if that is not enough; the exit code."""
         if self.alive():
             os.killpg(self.proc.pid, signal.SIGINT)
             try:
@@ -76,6 +78,15 @@ class NodeProcess:
                 self.proc.wait(5)
         self._pump.join(2)
         return self.proc.returncode
+
+
+class NodeProcess(Process):
+    """One node in a subprocess, started as `ros2 run package executable` would start it."""
+
+    def __init__(
+        self, package: str, executable: str, params: dict | None = None, namespace: str = NAMESPACE
+    ) -> None:
+        super().__init__(node_command(package, executable, params, namespace), name=executable)
 
 
 @contextlib.contextmanager
@@ -132,21 +143,13 @@ class Listener:
 
     def wait_for(
         self,
-        predicate: Callable[[], bool],
+        predicate: Callable[[], object],
         timeout: float,
         what: str,
         procs: list[NodeProcess] = (),
-    ) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            for p in procs:
-                if not p.alive():
-                    raise AssertionError(f"{p.name} died while waiting for {what}:\n{p.output}")
-            time.sleep(0.02)
-        logs = "\n".join(f"--- {p.name}\n{p.output[-3000:]}" for p in procs)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}\n{logs}")
+    ):
+        """waiting.wait_for (kept here as a method: most tests hold a listener)."""
+        return wait_for(predicate, timeout, what, procs)
 
     def close(self) -> None:
         self._stop.set()
