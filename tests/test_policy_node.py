@@ -137,7 +137,8 @@ def test_model_update_is_hot_swapped_and_bad_ones_refused(policy, untrained_chec
         policy.wait_for(lambda: expect in policy.procs[0].output, 10, expect, policy.procs)
 
     crc = zlib.crc32(data)
-    update(5, data[:-10], crc=zlib.crc32(data[:-10]), expect="v5 (invalid model): checkpoint refused")
+    update(5, data[:-10], crc=zlib.crc32(data[:-10]),
+           expect="v5 (invalid model): checkpoint refused")
     update(6, data, crc=crc ^ 1, expect="v6 (crc mismatch): CRC mismatch")
     update(7, data, fmt=ModelUpdate.FORMAT_FIXED_POINT, expect="v7 (wrong format): format 2")
     update(1, data, expect="v1 (not newer)")
