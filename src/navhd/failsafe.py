@@ -1,11 +1,15 @@
 """Decide whether a sensor frame is fit to act on, and say once why not (ROS-free).
 
 The policy node runs every frame through a `FrameGuard`: a frame of the wrong length or layout is
-malformed; REP 117 values are mapped as the simulator trained them (+Inf: nothing within range,
-far; -Inf: too close); NaN, and finite values outside [min_range, max_range], make that sensor
-unknown. An unknown sensor holds its last valid reading for a short while; when more than
+malformed; each reading is judged by `judge_readings` (REP 117: +Inf: nothing within range, far;
+-Inf: too close; NaN, and finite values outside [min_range, max_range], make that sensor
+unknown). An unknown sensor holds its last valid reading for a short while; when more than
 `max_unknown` sensors are unknown the frame is unusable. Whatever is wrong, the policy commands
 STOP: a micro:bot that stands still cannot hit anything that is not chasing it.
+
+Training data goes through the same rules: `navhd.bags.read_imitation` runs the recorded frames
+through a `FrameGuard`, so a model learns from exactly the inputs, and only the frames, that the
+policy would act on.
 
 `TroubleLog` turns a stream of verdicts into log lines: one when trouble starts or changes kind,
 one when it clears, nothing in between (a 50 Hz sensor fault must not write 50 lines a second).
@@ -19,6 +23,52 @@ from dataclasses import dataclass
 import numpy as np
 
 from navhd.layout import SensorLayout, normalize
+
+MAX_UNKNOWN = 2  # policy_node's `max_unknown` default
+HOLD_FRAMES = 5
+RANGE_TOLERANCE = 0.01  # m
+
+
+class Reading(enum.IntEnum):
+    """What one range reading is, by REP 117 and the sensor's limits (`judge_readings`)."""
+
+    VALID = 0  # finite, within [min_range, max_range]
+    NO_ECHO = 1  # +Inf: nothing within max_range (far)
+    TOO_CLOSE = 2  # -Inf: nearer than min_range
+    NAN = 3  # NaN: the driver says the reading is invalid
+    OUT_OF_RANGE = 4  # finite but outside [min_range, max_range]: not a valid reading
+
+    @property
+    def unknown(self) -> bool:
+        return self >= Reading.NAN
+
+
+def judge_readings(
+    ranges_m: np.ndarray,
+    min_range: np.ndarray,
+    max_range: np.ndarray,
+    tolerance: float = RANGE_TOLERANCE,
+) -> np.ndarray:
+    """The `Reading` of every range: the one rule for what the policy (and training) can use.
+
+    Args:
+        ranges_m: metres, REP 117, in layout order.
+        min_range, max_range: the layout's limits per sensor, m.
+        tolerance: m of slack on [min_range, max_range] for rounding in foreign drivers.
+
+    Shapes:
+        ranges_m [..., d], min_range [d], max_range [d] -> int8 [..., d] of `Reading` values;
+        `>= Reading.NAN` is unknown.
+    """
+    r = np.asarray(ranges_m, dtype=np.float64)
+    kinds = np.full(r.shape, Reading.VALID, dtype=np.int8)
+    finite = np.isfinite(r)
+    kinds[r == np.inf] = Reading.NO_ECHO
+    kinds[r == -np.inf] = Reading.TOO_CLOSE
+    kinds[np.isnan(r)] = Reading.NAN
+    outside = finite & ((r < min_range - tolerance) | (r > max_range + tolerance))
+    kinds[outside] = Reading.OUT_OF_RANGE
+    return kinds
 
 
 class Reason(enum.Enum):
@@ -38,12 +88,16 @@ class Reason(enum.Enum):
 
 @dataclass(frozen=True)
 class Verdict:
-    """The guard's answer for one frame: `obs` in [0, 1] when usable, else None and the reason."""
+    """The guard's answer for one frame: `obs` in [0, 1] when usable, else None and the reason.
+
+    `readings` is `judge_readings` of the frame (None when it was malformed).
+    """
 
     obs: np.ndarray | None
     reason: Reason
     detail: str = ""
     unknown: int = 0
+    readings: np.ndarray | None = None
 
 
 class FrameGuard:
@@ -61,16 +115,16 @@ class FrameGuard:
     def __init__(
         self,
         layout: SensorLayout,
-        max_unknown: int = 2,
-        hold_frames: int = 5,
-        tolerance: float = 0.01,
+        max_unknown: int = MAX_UNKNOWN,
+        hold_frames: int = HOLD_FRAMES,
+        tolerance: float = RANGE_TOLERANCE,
     ) -> None:
         self.layout = layout
         self.max_unknown = max_unknown
         self.hold_frames = hold_frames
+        self.tolerance = tolerance
         arrays = layout.as_arrays()
-        self._low = arrays["min_range"] - tolerance
-        self._high = arrays["max_range"] + tolerance
+        self._min_range = arrays["min_range"]
         self._max_range = arrays["max_range"]
         self._last = np.zeros(len(layout), dtype=np.float32)
         self._age = np.full(len(layout), hold_frames + 1)
@@ -89,9 +143,8 @@ class FrameGuard:
                 Reason.MALFORMED,
                 f"layout version {layout_version}, expected {self.layout.version}",
             )
-        finite = np.isfinite(ranges)
-        out_of_range = finite & ((ranges < self._low) | (ranges > self._high))
-        unknown = np.isnan(ranges) | out_of_range
+        obs, readings = self.check_frames(ranges[None])
+        unknown = readings[0] >= Reading.NAN
         n_unknown = int(unknown.sum())
         if n_unknown > self.max_unknown:
             names = [self.layout.frame_ids[i] for i in np.flatnonzero(unknown)]
@@ -100,13 +153,39 @@ class FrameGuard:
                 Reason.UNKNOWN,
                 f"{n_unknown} unknown sensors (max {self.max_unknown}): {names}",
                 n_unknown,
+                readings[0],
             )
-        obs = normalize(np.where(unknown, 0.0, ranges), self._max_range)
-        self._age = np.where(unknown, self._age + 1, 0)
-        hold = unknown & (self._age <= self.hold_frames)
-        obs[hold] = self._last[hold]  # the rest of the unknown stay at 0.0: too close
-        self._last = obs.copy()
-        return Verdict(obs, Reason.GREEDY, "", n_unknown)
+        return Verdict(obs[0], Reason.GREEDY, "", n_unknown, readings[0])
+
+    def check_frames(self, frames_m) -> tuple[np.ndarray, np.ndarray]:
+        """`check` for frames of the layout's width, in the order they came: the same answers
+        (and the same state after) as one `check` each, at numpy speed (for recorded runs).
+
+        Shapes:
+            frames_m [N, d] m -> obs float32 [N, d] (a refused frame's row is NaN),
+            readings int8 [N, d] (`judge_readings`).
+        """
+        d = len(self.layout)
+        ranges = np.asarray(frames_m, dtype=np.float64).reshape(-1, d)
+        readings = judge_readings(ranges, self._min_range, self._max_range, self.tolerance)
+        unknown = readings >= Reading.NAN
+        usable = unknown.sum(axis=1) <= self.max_unknown
+        obs = np.full(ranges.shape, np.nan, dtype=np.float32)
+        u = unknown[usable]
+        if len(u) == 0:
+            return obs, readings  # a refused frame changes nothing
+        o = normalize(np.where(u, 0.0, ranges[usable]), self._max_range)
+        # An unknown sensor holds the value of the last usable frame in which it was known, for
+        # `hold_frames` frames; after that it reads 0.0 (too close). A run of unknowns from the
+        # first frame continues the run (and the value) left by the frames checked before.
+        rows = np.arange(len(u))[:, None]
+        last_known = np.maximum.accumulate(np.where(u, -1, rows), axis=0)
+        age = np.where(last_known >= 0, rows - last_known, rows + 1 + self._age)
+        held = np.where(last_known >= 0, o[np.maximum(last_known, 0), np.arange(d)], self._last)
+        o = np.where(u & (age <= self.hold_frames), held, o).astype(np.float32)
+        obs[usable] = o
+        self._age, self._last = age[-1], o[-1].copy()
+        return obs, readings
 
 
 class TroubleLog:

@@ -9,18 +9,29 @@
   `close()` from its handler;
 - `flush()` (and `flush_interval`, checked on every write) puts what has been written on disk, so a
   recorder killed with SIGKILL loses at most the last interval: the MCAP chunk is closed and
-  written, the SQLite3 transaction committed. `navhd.bags` reads such unclosed bags.
+  written, the SQLite3 transaction committed. `navhd.bags` reads such unclosed bags;
+- every message is checksummed, so damage on disk is found rather than trained on
+  (`navhd.bags.storage` checks): MCAP is written by the `mcap` package's writer (rosbags' own
+  leaves the chunk CRC at 0, "not computed"), with the CRC-32 of every chunk and of the data
+  section, into the same rosbag2 folder (rosbags still writes metadata.yaml); SQLite3 gets a
+  `navhd.bags.storage.SQLITE_CRC_TABLE` with the CRC-32 of each message, in its transaction.
 """
 from __future__ import annotations
 
 import threading
 import time
+import zlib
+from importlib.metadata import version
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapFileWriter
 from rosbags.interfaces import (
     Connection,
+    ConnectionExtRosbag2,
+    MessageDefinitionFormat,
     Qos,
     QosDurability,
     QosHistory,
@@ -29,12 +40,86 @@ from rosbags.interfaces import (
     QosTime,
 )
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.enums import CompressionMode
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
+from navhd.bags.storage import SQLITE_CRC_TABLE
 from navhd.ros_types import typestore
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+MCAP_CHUNK_SIZE = 1 << 20  # bytes; rosbags' and rosbag2's default
+
+
+class McapStorage:
+    """rosbags' storage-writer interface over the `mcap` package's writer (chunk CRCs).
+
+    What rosbags' MCAP writer writes, the same way: profile 'ros2', ros2msg/ros2idl schemas, CDR
+    channels with their `offered_qos_profiles`, the 'rosbag2' metadata record; plus the CRCs.
+    """
+
+    def __init__(self, path: Path, compression: CompressionMode) -> None:
+        if compression not in (CompressionMode.NONE, CompressionMode.STORAGE):
+            raise RecorderError(f"MCAP storage cannot do {compression.name} compression")
+        self.path = path / f"{path.name}.mcap"
+        self._file = self.path.open("xb")
+        self._writer = McapFileWriter(
+            self._file, chunk_size=MCAP_CHUNK_SIZE,
+            compression=(CompressionType.ZSTD if compression == CompressionMode.STORAGE
+                         else CompressionType.NONE),
+            enable_crcs=True, enable_data_crcs=True)
+        self._writer.start(profile="ros2", library=f"navhd, mcap-{version('mcap')}")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[int, int] = {}
+
+    def add_msgtype(self, connection: Connection) -> None:
+        fmt = connection.msgdef.format
+        self._schemas[connection.msgtype] = self._writer.register_schema(
+            connection.msgtype, "ros2msg" if fmt == MessageDefinitionFormat.MSG else "ros2idl",
+            connection.msgdef.data.encode())
+
+    def add_connection(self, connection: Connection, offered_qos_profiles: str) -> None:
+        assert isinstance(connection.ext, ConnectionExtRosbag2)
+        self._channels[connection.id] = self._writer.register_channel(
+            connection.topic, connection.ext.serialization_format,
+            self._schemas[connection.msgtype], {"offered_qos_profiles": offered_qos_profiles})
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
+        self._writer.add_message(self._channels[connection.id], log_time=timestamp,
+                                 data=bytes(data), publish_time=timestamp)
+
+    def flush(self) -> None:
+        """Close the chunk in progress and hand the bytes to the OS."""
+        self._writer.flush()
+
+    def close(self, version: int, metadata: str) -> None:
+        del version  # the metadata text carries it
+        self._writer.add_metadata("rosbag2", {"serialized_metadata": metadata})
+        self._writer.finish()
+        self._file.close()
+
+    def abort(self) -> None:
+        self._file.close()
+
+
+class Sqlite3Storage(Sqlite3Writer):
+    """rosbags' SQLite3 writer, plus the CRC-32 of each message in `SQLITE_CRC_TABLE`."""
+
+    def __init__(self, path: Path, compression: CompressionMode) -> None:
+        super().__init__(path, compression)
+        self.conn.execute(f"CREATE TABLE {SQLITE_CRC_TABLE}("
+                          "message_id INTEGER PRIMARY KEY, crc32 INTEGER NOT NULL)")
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
+        super().write(connection, timestamp, data)
+        self.cursor.execute(f"INSERT INTO {SQLITE_CRC_TABLE} VALUES(?, ?)",  # noqa: S608
+                            (self.cursor.lastrowid, zlib.crc32(data)))
+
+    def flush(self) -> None:
+        self.conn.commit()
+
+
+class _Writer(Writer):
+    STORAGE_PLUGINS = {StoragePlugin.MCAP: McapStorage, StoragePlugin.SQLITE3: Sqlite3Storage}
 
 
 class RecorderError(RuntimeError):
@@ -92,7 +177,7 @@ class BagRecorder:
         self.store = typestore(distro)
         self.flush_interval = flush_interval
         self.counts: dict[str, int] = {}
-        self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[storage])
+        self._writer = _Writer(self.path, version=9, storage_plugin=STORAGES[storage])
         self._connections: dict[str, Connection] = {}
         self._lock = threading.Lock()  # writes come from executor threads, close from a signal
         self._open = False
@@ -168,17 +253,11 @@ class BagRecorder:
                 self._flush_locked()
 
     def _flush_locked(self) -> None:
-        # rosbags' storage writers hold the pending chunk / transaction; these are their own
-        # methods and attributes (rosbags 0.11), used here because rosbags has no flush().
+        # rosbags' Writer has no flush(); its `storage` is one of ours, which do.
         storage = self._writer.storage
-        if isinstance(storage, McapWriter):
-            if storage.chunk.bio.tell():
-                storage.close_chunk()
-            storage.bio.flush()
-        elif isinstance(storage, Sqlite3Writer):
-            storage.conn.commit()
-        else:
+        if not isinstance(storage, McapStorage | Sqlite3Storage):
             raise RecorderError(f"{self.path}: cannot flush storage {storage!r}")
+        storage.flush()
         self._last_flush = time.monotonic()
 
     def _check_open(self) -> None:

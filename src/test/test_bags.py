@@ -151,22 +151,22 @@ def test_bad_frames_are_dropped_and_counted(tmp_path):
     t = 5000 * MS
     msgs += [
         ("/microbot/range_array", "navhd_msgs/msg/RangeArray", t, array_msg(store, t,
-                                                                            [1.0, math.nan, 1.0])),
+                                                                            [math.nan] * 3)),
         ("/microbot/range_array", "navhd_msgs/msg/RangeArray", t + 10 * MS,
          array_msg(store, t + 10 * MS, [1.0, 1.0])),                        # wrong length
         ("/microbot/range_array", "navhd_msgs/msg/RangeArray", t + 20 * MS,
          array_msg(store, t + 20 * MS, [1.0, 1.0, 1.0], version=9)),        # unknown layout
         ("/microbot/range_array", "navhd_msgs/msg/RangeArray", t + 30 * MS,
-         array_msg(store, t + 30 * MS, [1.0, -2.0, 1.0])),                  # negative range
+         array_msg(store, t + 30 * MS, [-2.0, -2.0, 1.0])),                 # negative: unknown
         ("/microbot/range_array", "navhd_msgs/msg/RangeArray", t + 40 * MS,
          array_msg(store, t + 40 * MS, [1.0, 1.0, 1.0])),                   # no action in force
     ]
-    _obs, actions, stats = read_imitation(write_bag(tmp_path / "b", msgs))
+    _obs, actions, stats = read_imitation(write_bag(tmp_path / "b", msgs), max_unknown=1)
     assert stats["frames"] == 10 and len(actions) == 10
-    assert stats["dropped_nan"] == 1
-    assert stats["dropped_invalid"] == 3
-    assert stats["invalid_reasons"] == {"wrong length": 1, "unknown layout version": 1,
-                                        "negative range": 1}
+    assert stats["dropped_unknown"] == 2  # what a policy with max_unknown=1 refuses
+    assert stats["unknown_readings"] == {"NaN": 3, "out of range": 2}
+    assert stats["dropped_invalid"] == 2
+    assert stats["invalid_reasons"] == {"wrong length": 1, "unknown layout version": 1}
     assert stats["dropped_unlabeled"] == 1
 
 
@@ -259,7 +259,7 @@ def test_per_sensor_asof_join_counts_and_labels(tmp_path, storage, distro):
     assert stats["frames"] == 16
     assert stats["dropped_stale"] == 3
     assert stats["dropped_incomplete"] == 2
-    assert stats["dropped_nan"] == stats["dropped_invalid"] == stats["dropped_unlabeled"] == 0
+    assert stats["dropped_unknown"] == stats["dropped_invalid"] == stats["dropped_unlabeled"] == 0
     assert stats["other_distro_decodes"] == 0
     times = np.array(expected_frame_times_ms())
     assert actions.tolist() == ((times // 200) % 4).tolist()
@@ -277,7 +277,7 @@ def test_per_sensor_layout_order_and_freshness(tmp_path):
 
     store = typestore("jazzy")
     bag = write_bag(tmp_path / "b", staggered_sensor_messages(store))
-    layout = SensorLayout(tuple(SensorSpec(n, 0.0, 0.0, 0.0, max_range=10.0)
+    layout = SensorLayout(tuple(SensorSpec(n, 0.0, 0.0, 0.0, min_range=0.1, max_range=10.0)
                                 for n in reversed(NAMES)))
     obs, _a, stats = read_imitation(bag, layout=layout, freshness=0.25)
     assert stats["sensor_order"] == list(reversed(NAMES)) and stats["frames"] == 16
@@ -308,15 +308,23 @@ def test_receive_clock_when_header_stamps_are_missing_or_elsewhere(tmp_path, sta
         read_imitation(write_bag(tmp_path / "c", msgs), clock="header", freshness=0.25)
 
 
-def test_nan_reading_drops_its_frame(tmp_path):
+def test_nan_reading_is_unknown_as_the_policy_sees_it(tmp_path):
+    """One NaN: the policy holds that sensor's last value (kept); with max_unknown=0 it refuses
+    the frame (dropped)."""
     store = typestore("jazzy")
     msgs = staggered_sensor_messages(store)
-    topic, ty, ns, m = msgs[10]  # k=3 or so, sonar_b or sonar_a
+    topic, ty, ns, m = msgs[10]
+    assert m.header.frame_id == "sonar_c" and m.range == pytest.approx(0.33)  # frame k=3
     stamp = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
     msgs[10] = (topic, ty, ns, range_msg(store, stamp, math.nan, m.header.frame_id,
                                          m.max_range))
-    _o, _a, stats = read_imitation(write_bag(tmp_path / "b", msgs), freshness=0.25)
-    assert stats["dropped_nan"] == 1 and stats["frames"] == 15
+    bag = write_bag(tmp_path / "b", msgs)
+    obs, _a, stats = read_imitation(bag, freshness=0.25)
+    assert stats["dropped_unknown"] == 0 and stats["frames"] == 16
+    assert stats["unknown_readings"] == {"NaN": 1}
+    assert obs[2, 2] == obs[1, 2] == pytest.approx(0.32 / 6.0)  # k=3 holds k=2's sonar_c
+    _o, _a, strict = read_imitation(bag, freshness=0.25, max_unknown=0)
+    assert strict["dropped_unknown"] == 1 and strict["frames"] == 15
 
 
 def twist_stamped_msg(store, ns, v, w):

@@ -43,6 +43,30 @@ def test_written_bag_reads_back_in_rosbags(tmp_path, storage):
     assert got == [0, 1, 2, 3, 4]
 
 
+def test_every_message_is_checksummed(tmp_path):
+    import sqlite3
+    import zlib
+
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    from navhd.bags.storage import SQLITE_CRC_TABLE
+
+    for storage in ("mcap", "sqlite3"):
+        with BagRecorder(tmp_path / storage, storage, flush_interval=None) as bag:
+            bag.add_topic("/a", TYPE)
+            for k in range(5):
+                bag.write("/a", 10**9 + k, action_bytes(k))
+                bag.flush()
+    with (tmp_path / "mcap" / "mcap.mcap").open("rb") as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert len(chunks) == 5 and all(c.uncompressed_crc == zlib.crc32(c.data) for c in chunks)
+    with sqlite3.connect(tmp_path / "sqlite3" / "sqlite3.db3") as conn:
+        rows = conn.execute(f"SELECT data, crc32 FROM messages JOIN {SQLITE_CRC_TABLE} "
+                            "ON message_id = messages.id").fetchall()
+    assert len(rows) == 5 and all(zlib.crc32(data) == crc for data, crc in rows)
+
+
 def test_misuse_is_refused(tmp_path):
     with pytest.raises(ValueError, match="storage"):
         BagRecorder(tmp_path / "x", "rosbag1")

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from navhd.failsafe import FrameGuard, Reason, StaleWatch, TroubleLog
+from navhd.failsafe import FrameGuard, Reading, Reason, StaleWatch, TroubleLog, judge_readings
 from navhd.layout import default_layout
 
 LAYOUT = default_layout()
@@ -63,6 +63,47 @@ def test_too_many_unknown_sensors_stop():
     ranges = np.full(len(LAYOUT), math.nan)
     verdict = FrameGuard(LAYOUT, max_unknown=2).check(ranges)
     assert verdict.obs is None and verdict.reason is Reason.UNKNOWN and verdict.unknown == 8
+
+
+def test_each_reading_is_judged_by_rep117_and_the_limits():
+    lo, hi = LAYOUT.sensors[0].min_range, LAYOUT.sensors[0].max_range
+    flt_max = float(np.finfo(np.float32).max)
+    table = [
+        (1.0, Reading.VALID), (lo, Reading.VALID), (hi + 0.005, Reading.VALID),  # tolerance
+        (math.inf, Reading.NO_ECHO), (-math.inf, Reading.TOO_CLOSE), (math.nan, Reading.NAN),
+        (10.0, Reading.OUT_OF_RANGE), (1e30, Reading.OUT_OF_RANGE),
+        (flt_max, Reading.OUT_OF_RANGE), (-1.0, Reading.OUT_OF_RANGE),
+        (lo - 0.02, Reading.OUT_OF_RANGE),
+    ]
+    values = np.array([v for v, _k in table])
+    kinds = judge_readings(values, np.full(len(table), lo), np.full(len(table), hi))
+    assert [Reading(k) for k in kinds] == [k for _v, k in table]
+    assert [Reading(k).unknown for k in kinds] == [k >= Reading.NAN for _v, k in table]
+
+
+def test_a_batch_of_frames_is_checked_as_one_frame_after_another():
+    """check_frames (what training uses) == check per frame (what the policy does), state too."""
+    rng = np.random.default_rng(0)
+    specials = np.array([math.nan, math.inf, -math.inf, 10.0, -1.0, 0.05])
+    frames = rng.uniform(0.2, 6.0, (400, len(LAYOUT)))
+    mask = rng.random(frames.shape) < 0.2
+    frames[mask] = rng.choice(specials, mask.sum())
+    one, batch = FrameGuard(LAYOUT, hold_frames=3), FrameGuard(LAYOUT, hold_frames=3)
+    verdicts = [one.check(f) for f in frames[:250]]
+    obs, readings = batch.check_frames(frames[:250])
+    for k, v in enumerate(verdicts):
+        if v.obs is None:
+            assert np.isnan(obs[k]).all() and v.reason is Reason.UNKNOWN
+        else:
+            np.testing.assert_array_equal(obs[k], v.obs)
+        np.testing.assert_array_equal(readings[k], v.readings)
+    assert any(v.obs is None for v in verdicts) and any(v.unknown for v in verdicts if v.obs
+                                                          is not None)
+    # The state carries over: the rest, one by one and as a batch, still agree.
+    rest = [one.check(f).obs for f in frames[250:]]
+    tail, _r = batch.check_frames(frames[250:])
+    for k, o in enumerate(rest):
+        np.testing.assert_array_equal(tail[k], np.full(len(LAYOUT), np.nan) if o is None else o)
 
 
 def test_trouble_is_logged_once_per_episode():

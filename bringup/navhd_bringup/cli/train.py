@@ -110,9 +110,14 @@ class MetricsCSV:
         tmp.replace(self.path)
 
     def append(self, row: dict[str, Any]) -> None:
+        import os  # here, not at the top: this method is the file's only user
+
+        # One row per epoch or evaluation; fsync costs ~3 ms a row here (ext4), nothing beside
+        # an epoch or the checkpoint written after each evaluation.
         with self.path.open("a", newline="") as f:
             csv.DictWriter(f, self.columns, extrasaction="ignore").writerow(row)
             f.flush()
+            os.fsync(f.fileno())
 
 
 def _seed_everything(seed: int) -> None:

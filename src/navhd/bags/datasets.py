@@ -14,12 +14,22 @@ uses the recorder's receive times; "auto" takes header stamps when every joined 
 (non-zero) and they overlap in time, else receive times. Twist has no header, so a cmd_vel label
 means receive times.
 
+Readings are judged and mapped by the policy's own `navhd.failsafe.FrameGuard`, run over the
+frames in the order the policy would have seen them: +Inf is far (1.0), -Inf too close (0.0); NaN
+and finite values outside [min_range, max_range] (10 m, 1e30, FLT_MAX, a negative range) are
+unknown, hold the sensor's last valid value for a few frames, then read as too close; a frame with
+more than `max_unknown` unknown sensors is one the policy refuses, so it is not trained on.
+
 Every frame that does not become a training pair is counted in the stats under one reason:
-dropped_stale / dropped_incomplete (per-sensor join, see `navhd.bags.join`), dropped_nan (a NaN
-reading: REP 117's "invalid"), dropped_invalid (wrong length, unknown layout version, negative
-range, undecodable bytes; `invalid_reasons` says which), dropped_unlabeled (no action in force),
-dropped_failsafe (the action in force was a policy node's fail-safe STOP: Action.reason STALE,
-MALFORMED or UNKNOWN).
+dropped_stale / dropped_incomplete (per-sensor join, see `navhd.bags.join`), dropped_invalid
+(wrong length, unknown layout version, undecodable bytes: what the policy calls malformed;
+`invalid_reasons` says which), dropped_unknown (the FrameGuard refused it: too many unknown
+sensors; `unknown_readings` counts the unknown readings by kind, in kept frames too),
+dropped_unlabeled (no action in force), dropped_failsafe (the action in force was a policy node's
+fail-safe STOP: Action.reason STALE, MALFORMED or UNKNOWN).
+
+A message definition in the bag that lacks a field these readers use (or gives it another type)
+is a BagError naming the bag, the topic and the field: such bytes cannot be decoded.
 """
 from __future__ import annotations
 
@@ -39,6 +49,7 @@ from navhd.bags.storage import (
     BagError,
     BagWarning,
     Msg,
+    check_definition,
     expand_paths,
     iter_decoded,
     open_bag,
@@ -58,7 +69,7 @@ TRANSITION = "navhd_msgs/msg/Transition"
 NUM_ACTIONS = 4  # navhd_msgs/Action.NUM_ACTIONS
 
 _IMITATION_TYPES = {RANGE_ARRAY, RANGE, LAYOUT, ACTION, TWIST, TWIST_STAMPED}
-_COUNTS = ("frames", "dropped_stale", "dropped_incomplete", "dropped_nan", "dropped_invalid",
+_COUNTS = ("frames", "dropped_stale", "dropped_incomplete", "dropped_unknown", "dropped_invalid",
            "dropped_unlabeled", "dropped_failsafe")
 # Action.reason values of the policy node's fail-safe STOPs (navhd.failsafe.Reason): what the robot
 # did because its input was unusable is not a demonstration of driving.
@@ -77,6 +88,7 @@ def read_imitation(
     wheels: np.ndarray | None = None,
     wheel_base: float | None = None,
     on_damage: str = "warn",
+    max_unknown: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """(observation, action) pairs from one or more recordings.
 
@@ -95,18 +107,24 @@ def read_imitation(
         wheels, wheel_base: [4, 2] (v_left, v_right) m/s and m of the primitives a cmd_vel is
             mapped to (nearest); default the micro:bot's (`navhd.robot`).
         on_damage: "warn" (use what is readable, warn with BagWarning) or "raise" (BagError).
+        max_unknown: the policy node's `max_unknown` (`navhd.failsafe.FrameGuard`); default its
+            default.
 
     Returns:
-        obs float32 [N, d] in [0, 1] (`navhd.layout.normalize`), actions int64 [N], and stats:
-        the counts above summed over the bags, `invalid_reasons` (messages refused, by reason),
-        `damage`, `layout` (the SensorLayout used), `sensor_order`, `clock`, `range_source`,
+        obs float32 [N, d] in [0, 1] (what `FrameGuard.check` gives the policy), actions int64
+        [N], and stats: the counts above summed over the bags, `invalid_reasons` (messages
+        refused, by reason), `unknown_readings` (by kind), `damage`, `unchecked` (files whose
+        records carry no checksum), `layout` (the SensorLayout used), `sensor_order`, `clock`,
+        `range_source`,
         `distro`, `action_topic`, `range_topics` (one value, or a list when the bags differ),
         and `per_bag` (the same for each bag).
 
     Raises:
-        BagError: no usable data, ambiguous or missing topics, bags of different widths, or
-            damage with on_damage="raise".
+        BagError: no usable data, ambiguous or missing topics, bags of different widths, a
+            message definition without a field read here, or damage with on_damage="raise".
     """
+    from navhd.failsafe import MAX_UNKNOWN
+
     if clock not in ("auto", "header", "receive"):
         raise ValueError(f"clock must be 'auto', 'header' or 'receive', got {clock!r}")
     if not (isinstance(freshness, int | float) and math.isfinite(freshness) and freshness > 0):
@@ -120,7 +138,7 @@ def read_imitation(
         _report_damage(bag, on_damage)
         obs, actions, stats = _imitation_from_bag(
             bag, range_topic, action_topic, fixed_layout, int(freshness * 1e9), clock,
-            _primitives(wheels, wheel_base))
+            _primitives(wheels, wheel_base), MAX_UNKNOWN if max_unknown is None else max_unknown)
         if obs_parts and obs.shape[1] != obs_parts[0].shape[1]:
             raise BagError(f"{path}: frames of {obs.shape[1]} sensors, the bags before had "
                            f"{obs_parts[0].shape[1]}")
@@ -134,9 +152,12 @@ def read_imitation(
     used_layout: SensorLayout = per_bag[0]["layout"]
     total.update(per_bag=per_bag, layout=used_layout, sensor_order=list(used_layout.frame_ids),
                  bags=len(per_bag), damage=[d for s in per_bag for d in s["damage"]],
+                 unchecked=[u for s in per_bag for u in s["unchecked"]],
                  other_distro_decodes=sum(s["other_distro_decodes"] for s in per_bag),
                  invalid_reasons=dict(sum((Counter(s["invalid_reasons"]) for s in per_bag),
-                                          Counter())))
+                                          Counter())),
+                 unknown_readings=dict(sum((Counter(s["unknown_readings"]) for s in per_bag),
+                                           Counter())))
     for key in ("clock", "range_source", "distro", "action_topic", "range_topics"):
         values = [s[key] for s in per_bag]
         total[key] = values[0] if all(v == values[0] for v in values) else values
@@ -244,14 +265,16 @@ def _stamp_ns(msg: Msg) -> int:
 def _imitation_from_bag(
     bag: Bag, range_topic: str | list[str] | None, action_topic: str | None,
     fixed_layout: SensorLayout | None, freshness_ns: int, clock: str,
-    primitives: tuple[np.ndarray, float],
+    primitives: tuple[np.ndarray, float], max_unknown: int,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     kind, range_topics = _choose_ranges(bag, range_topic)
     act_topic = _choose_actions(bag, action_topic)
+    for topic in (*range_topics, act_topic, *_of_type(bag, LAYOUT)):
+        check_definition(bag, topic)
     invalid: Counter[str] = Counter()
     act_t, actions, act_stamped = _action_stream(bag, act_topic, primitives, invalid)
     if kind == "array":
-        frame_t, status, ranges, max_range, layout, stamped = _array_frames(
+        frame_t, status, ranges, row_layouts, layout, stamped = _array_frames(
             bag, range_topics[0], fixed_layout, invalid)
     else:
         layout, streams, stamped = _sensor_streams(bag, range_topics, fixed_layout, invalid)
@@ -265,16 +288,16 @@ def _imitation_from_bag(
     else:
         frames = join_sensors(streams[which], freshness_ns)
         ft, status, ranges = frames.times, frames.status, frames.ranges
-        max_range = np.broadcast_to(layout.as_arrays()["max_range"], ranges.shape)
+        row_layouts = [layout] * len(ft)
 
     counts = dict.fromkeys(_COUNTS, 0)
     counts["dropped_stale"] = int((status == STALE).sum())
     counts["dropped_incomplete"] = int((status == INCOMPLETE).sum())
     counts["dropped_invalid"] = int((status == _INVALID).sum())
     ok = status == OK
-    nan_rows = ok & np.isnan(ranges).any(axis=1)
-    counts["dropped_nan"] = int(nan_rows.sum())
-    ok &= ~nan_rows
+    guarded, refused, unknown_readings = _guard_frames(ranges, row_layouts, ok, max_unknown)
+    counts["dropped_unknown"] = int(refused.sum())
+    ok &= ~refused
     labels = asof_labels(ft, act_t[which], actions, freshness_ns)
     failsafe = ok & (labels == _FAILSAFE_LABEL)
     counts["dropped_failsafe"] = int(failsafe.sum())
@@ -284,29 +307,43 @@ def _imitation_from_bag(
     ok &= ~unlabeled
     counts["frames"] = int(ok.sum())
 
-    obs = _normalize_rows(ranges[ok], max_range[ok], len(layout))
     stats = dict(counts, path=str(bag.path), range_topics=range_topics, action_topic=act_topic,
                  range_source=kind, clock=which, distro=bag.distro, damage=list(bag.damage),
-                 invalid_reasons=dict(invalid), other_distro_decodes=bag.other_distro_decodes,
-                 layout=layout)
-    return obs.astype(np.float32), labels[ok], stats
+                 unchecked=list(bag.unchecked), invalid_reasons=dict(invalid),
+                 unknown_readings=unknown_readings,
+                 other_distro_decodes=bag.other_distro_decodes, layout=layout)
+    return guarded[ok], labels[ok], stats
 
 
 _INVALID = 3  # a frame status beside join.OK / STALE / INCOMPLETE
 
 
-def _normalize_rows(ranges: np.ndarray, max_range: np.ndarray, d: int) -> np.ndarray:
-    """`navhd.layout.normalize`, once per layout (a bag may change layout mid-run)."""
-    from navhd.layout import normalize
+def _guard_frames(
+    ranges: np.ndarray, row_layouts: list[SensorLayout | None], ok: np.ndarray, max_unknown: int,
+) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    """The policy's view of each frame: `FrameGuard.check_frames` over the usable frames, in
+    order, with a fresh guard wherever the layout changes (as policy_node makes one).
 
-    obs = np.zeros((len(ranges), d), np.float32)
-    if len(ranges) == 0:
-        return obs
-    limits, which = np.unique(max_range, axis=0, return_inverse=True)
-    for i, limit in enumerate(limits):
-        rows = which.reshape(-1) == i
-        obs[rows] = normalize(ranges[rows], limit)
-    return obs
+    Returns the model inputs [F, d] float32 (NaN where refused or not checked), the frames the
+    guard refused [F] bool, and the unknown readings of the checked frames by kind.
+    """
+    from navhd.failsafe import FrameGuard, Reading
+
+    obs = np.full(ranges.shape, np.nan, np.float32)
+    kinds = np.zeros(len(Reading), np.int64)
+    rows = np.flatnonzero(ok)
+    layouts = [row_layouts[i] for i in rows]
+    starts = [k for k in range(len(rows)) if k == 0 or layouts[k] != layouts[k - 1]]
+    for a, b in zip(starts, [*starts[1:], len(rows)], strict=True):
+        layout = layouts[a]
+        assert layout is not None, "frames of an unknown layout are _INVALID"
+        part = rows[a:b]
+        obs[part], readings = FrameGuard(layout, max_unknown=max_unknown).check_frames(
+            ranges[part])
+        kinds += np.bincount(readings.reshape(-1), minlength=len(Reading))
+    refused = ok & np.isnan(obs).any(axis=1)
+    names = {Reading.NAN: "NaN", Reading.OUT_OF_RANGE: "out of range"}
+    return obs, refused, {name: int(kinds[r]) for r, name in names.items() if kinds[r]}
 
 
 def _pick_clock(clock: str, ranges_stamped: bool, actions_stamped: bool, r: np.ndarray,
@@ -349,7 +386,8 @@ def _layouts_in_bag(bag: Bag) -> dict[int, SensorLayout]:
 
 def _array_frames(
     bag: Bag, topic: str, fixed_layout: SensorLayout | None, invalid: Counter[str],
-) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, SensorLayout, bool]:
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[SensorLayout | None],
+           SensorLayout, bool]:
     layouts: dict[int, SensorLayout] = {} if fixed_layout is not None else _layouts_in_bag(bag)
     if fixed_layout is None and not layouts:
         raise BagError(f"{bag.path}: no SensorLayout message to normalize {topic} with; "
@@ -358,7 +396,7 @@ def _array_frames(
     head: list[int] = []
     status: list[int] = []
     rows: list[np.ndarray] = []
-    maxr: list[np.ndarray] = []
+    row_layouts: list[SensorLayout | None] = []
     first = fixed_layout or layouts[max(layouts)]
     d = len(first)
     stamped = True
@@ -369,7 +407,7 @@ def _array_frames(
             head.append(t)
             status.append(_INVALID)
             rows.append(np.full(d, np.nan))
-            maxr.append(np.ones(d))
+            row_layouts.append(None)
             continue
         stamp = _stamp_ns(msg)
         stamped &= stamp != 0
@@ -380,20 +418,18 @@ def _array_frames(
             reason = "unknown layout version"
         elif len(r) != len(layout) or len(layout) != d:
             reason = "wrong length"
-        elif (r[np.isfinite(r)] < 0).any():
-            reason = "negative range"
         else:
             status.append(OK)
             rows.append(r)
-            maxr.append(layout.as_arrays()["max_range"])
+            row_layouts.append(layout)
             continue
         invalid[reason] += 1
         status.append(_INVALID)
         rows.append(np.full(d, np.nan))
-        maxr.append(np.ones(d))
+        row_layouts.append(None)
     frame_t = {"receive": np.asarray(recv, np.int64), "header": np.asarray(head, np.int64)}
     return (frame_t, np.asarray(status, np.int8), np.asarray(rows).reshape(-1, d),
-            np.asarray(maxr).reshape(-1, d), first, stamped and bool(recv))
+            row_layouts, first, stamped and bool(recv))
 
 
 def _sensor_layout_for(bag: Bag, topics: list[str], fixed_layout: SensorLayout | None,
@@ -443,10 +479,7 @@ def _sensor_streams(
             if msg is None:
                 invalid["undecodable reading"] += 1
                 continue
-            value = float(msg.range)
-            if math.isfinite(value) and value < 0:
-                invalid["negative range"] += 1
-                continue
+            value = float(msg.range)  # judged in the frame, by the FrameGuard
             stamp = _stamp_ns(msg)
             stamped &= stamp != 0
             recv.append(t)
@@ -542,6 +575,7 @@ def read_transitions(
             chosen = found[0]
         elif bag.all_topics.get(chosen) != TRANSITION:
             raise BagError(f"{bag.path}: {chosen!r} is not a Transition topic here")
+        check_definition(bag, chosen)
         rows: list[Msg] = []
         dropped: Counter[str] = Counter()
         for _t, msg in iter_decoded(bag, chosen):
