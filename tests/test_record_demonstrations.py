@@ -115,7 +115,7 @@ def test_labels_are_the_demonstrators_choices(bags):
     startup, missed = unanswered_frames(bags / "mcap")
     assert startup <= 100 and missed <= 3, (startup, missed)
     assert stats["dropped_unlabeled"] <= startup + missed, stats
-    assert stats["dropped_nan"] == stats["dropped_invalid"] == 0
+    assert stats["dropped_unknown"] == stats["dropped_invalid"] == 0
     # Replay the same rules on the recorded frames, restarting the turn hysteresis where the
     # node did: at each episode's first frame, known from the bag's Transitions (the run may
     # end none). Measured: every choice replayed, in 5 runs. A few may still differ: frames the

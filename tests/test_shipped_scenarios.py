@@ -297,8 +297,13 @@ def test_sim_policy_learner(in_repo, tmp_path):
         # learning_starts 256 transitions, then publish_every 200 updates at 1 per transition:
         # ~460 steps at 20 Hz (time_scale 4)
         s.wait_for("a ModelUpdate from the learner", lambda: lst.messages(ri.MODEL_UPDATE), 120)
-        version = lst.messages(ri.MODEL_UPDATE)[0].model_version
+        update = lst.messages(ri.MODEL_UPDATE)[0]
+        version = update.model_version
         assert version > 1
+        # secure with no manual step: the runner gave the learner the workspace key and the
+        # policy its public half, so the update is signed and still hot-swapped
+        assert update.key_id and len(update.signature) == 64
+        assert s.logged("policy_node", "updates: signed by 1 trusted key(s)")
         s.wait_for(f"policy_node hot-swapping v{version}",
                    lambda: s.logged("policy_node", f"hot-swapped to model v{version}"), 20)
         s.wait_for(f"actions of model v{version}", lambda: any(

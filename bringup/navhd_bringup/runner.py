@@ -23,6 +23,7 @@ from pathlib import Path
 import yaml
 
 from navhd_bringup.scenarios import SCENARIOS, NodeSpec
+from navhd_bringup.security import secure_overrides
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
 GRACE_S = 5.0
@@ -77,6 +78,7 @@ class Runner:
     env: dict[str, str] | None = None
     out: object = sys.stdout
     nodes: list[Running] = field(default_factory=list)
+    insecure: bool = False  # development switch: unsigned model updates (see security.py)
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS:
@@ -88,6 +90,12 @@ class Runner:
             )
         self.defaults = yaml.safe_load(self.params_file.read_text()) or {}
         self._lock = threading.Lock()
+        self.security: dict[str, dict] = {}
+
+    def params_of(self, name: str) -> dict:
+        """A node's parameters as it will get them: the scenario's YAML, then --set."""
+        yaml_params = self.defaults.get(f"/**/{name}", {}).get("ros__parameters", {})
+        return {**yaml_params, **self.overrides.get(name, {})}
 
     def command(self, spec: NodeSpec) -> list[str]:
         cmd = [
@@ -101,7 +109,8 @@ class Runner:
             str(self.params_file),
         ]
         defaults = self.defaults.get(f"/**/{spec.name}", {}).get("ros__parameters", {})
-        for name, value in self.overrides.get(spec.name, {}).items():
+        chosen = {**self.security.get(spec.name, {}), **self.overrides.get(spec.name, {})}
+        for name, value in chosen.items():
             # ROS parameters are strictly typed: `time_scale=5` must reach a double as 5.0
             if isinstance(defaults.get(name), float) and isinstance(value, int):
                 value = float(value)
@@ -120,6 +129,8 @@ class Runner:
         unknown = set(self.overrides) - {s.name for s in self.specs}
         if unknown:
             raise KeyError(f"overrides for nodes not in {self.scenario}: {sorted(unknown)}")
+        self.security = secure_overrides([s.name for s in self.specs], self.params_of,
+                                         lambda line: self.log("bringup", line), self.insecure)
         for spec in self.specs:
             proc = subprocess.Popen(
                 self.command(spec),
@@ -214,7 +225,11 @@ class Runner:
         previous = signal.signal(signal.SIGTERM, lambda *_: stop_requested.set())
         died = None
         try:
-            self.start()
+            try:
+                self.start()
+            except ValueError as exc:  # a model whose signature does not verify
+                self.log("bringup", f"not starting: {exc}")
+                return 1
             deadline = None
             if duration is not None:
                 died = self.wait_until_up(stop_requested)
@@ -262,6 +277,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="s to run once every node is up, then stop everything",
     )
     parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="development only: accept unsigned model updates (no workspace key)",
+    )
+    parser.add_argument(
         "--set",
         dest="overrides",
         action="append",
@@ -272,7 +292,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    runner = Runner(args.scenario, args.namespace, parse_overrides(args.overrides))
+    runner = Runner(args.scenario, args.namespace, parse_overrides(args.overrides),
+                    insecure=args.insecure)
     return runner.run(args.duration)
 
 

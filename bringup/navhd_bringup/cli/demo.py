@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     overrides = {
         "sim_node": {"time_scale": args.time_scale, "profile": args.profile, "seed": args.seed},
-        "policy_node": {"model": str(model), "profile": args.profile},
+        "policy_node": {"model": str(model)},
         "recorder_node": {"topics": RECORDED, "output": str(bag), "storage": args.storage},
     }
     print(

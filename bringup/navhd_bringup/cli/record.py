@@ -64,7 +64,6 @@ def run(args: argparse.Namespace) -> int:
             runner.stop()
         status = 0
     else:
-        overrides["demonstrator_node"] = {"profile": args.profile}
         status = Runner("sim_demonstrator", args.namespace, overrides, extra=(RECORDER,)).run(
             args.duration
         )

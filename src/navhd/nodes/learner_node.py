@@ -27,6 +27,7 @@ from navhd.learn.dqn import DQNConfig
 from navhd.learn.online import OnlineConfig, OnlineLearner, transitions_from_messages
 from navhd.ros import interface as ri
 from navhd.ros.params import Param, ParameterError, declare
+from navhd.security.signing import Signer
 from navhd_msgs.msg import ModelUpdate, Transition
 
 PARAMS = (
@@ -44,6 +45,8 @@ PARAMS = (
     Param("tick", 0.05, "s between learning steps", low=0.0, low_exclusive=True),
     Param("bags", (), "rosbag2 files to learn from first"),
     Param("seed", 0, "seeds replay sampling and a fresh model", low=0),
+    Param("signing_key", "", "Ed25519 private key (navhd keys generate) that signs every "
+          "ModelUpdate; '' = unsigned (policy nodes with trusted_keys refuse them)"),
 )
 JOIN_TIMEOUT = 10.0  # s to let the worker finish its step (a checkpoint write) at shutdown
 
@@ -56,6 +59,10 @@ class LearnerNode(Node):
     def __init__(self) -> None:
         super().__init__("learner_node")
         p = declare(self, PARAMS)
+        self.signer = Signer.from_file(p["signing_key"]) if p["signing_key"] else None
+        if self.signer is None:
+            self.get_logger().warning("no signing_key: ModelUpdates go out unsigned, and a policy "
+                                      "node with trusted_keys will refuse them")
         # "none" was how a list of no bags used to be written: still means nothing.
         self.bags = [b for b in p["bags"] if b and b != "none"]
         self.update_pub = self.create_publisher(ModelUpdate, ri.MODEL_UPDATE, ri.LATCHED_QOS)
@@ -184,9 +191,13 @@ class LearnerNode(Node):
             data=data,
             crc32=zlib.crc32(data),
         )
+        if self.signer is not None:
+            sig = self.signer.sign(version, ModelUpdate.FORMAT_CHECKPOINT, data)
+            msg.key_id, msg.signature = sig.key_id, list(sig.signature)
         msg.header.stamp = self.get_clock().now().to_msg()
         self.update_pub.publish(msg)
-        self.get_logger().info(f"published model v{version} ({len(data)} bytes)")
+        signed = f"signed by {self.signer.key_id}" if self.signer else "UNSIGNED"
+        self.get_logger().info(f"published model v{version} ({len(data)} bytes, {signed})")
 
     def destroy_node(self) -> None:
         self._stop.set()
