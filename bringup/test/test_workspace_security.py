@@ -1,9 +1,9 @@
 """navhd_bringup.security: the workspace key, made once, and what each node is given."""
 
 import pytest
-
 from navhd_bringup import security
 from navhd_bringup.runner import Runner
+
 from navhd.security.signing import read_signature
 
 
