@@ -5,8 +5,8 @@ import sys
 
 
 def navhd_eval(*args):
-    out = subprocess.run([sys.executable, "-m", "navhd_bringup", "eval", *args], capture_output=True,
-                         text=True, timeout=300)
+    out = subprocess.run([sys.executable, "-m", "navhd_bringup", "eval", *args],
+                         capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)
 
@@ -20,6 +20,6 @@ def test_demonstrator_outlasts_random_in_the_same_episodes():
 
 
 def test_model_and_policy_are_exclusive():
-    out = subprocess.run([sys.executable, "-m", "navhd_bringup", "eval", "--policy", "random", "--model",
-                          "x.pt"], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-m", "navhd_bringup", "eval", "--policy", "random",
+                          "--model", "x.pt"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "not allowed with" in out.stderr
