@@ -12,6 +12,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from navhd.learn.data import ImitationData
+from navhd.models import Model, OnlineHDBaseline, ReactHD
 
 
 @dataclass
@@ -57,7 +58,7 @@ class ImitationTrainer:
         seed: seeds the split and the minibatch order.
     """
 
-    def __init__(self, model: nn.Module, config: ImitationConfig | None = None,
+    def __init__(self, model: Model, config: ImitationConfig | None = None,
                  seed: int = 0) -> None:
         self.model = model
         self.config = config or ImitationConfig()
@@ -91,9 +92,11 @@ class ImitationTrainer:
             idx = order[start:start + bs]
             if len(idx) < 2 and any(isinstance(m, nn.BatchNorm1d) for m in self.model.modules()):
                 continue  # batch norm cannot train on one sample
-            if self.gradient_free:
-                total += self.model.class_update(obs[idx], labels[idx]) * len(idx)
+            model = self.model
+            if isinstance(model, ReactHD | OnlineHDBaseline):  # closed-form memory update
+                total += model.class_update(obs[idx], labels[idx]) * len(idx)
                 continue
+            assert self.optimizer is not None, "every other model trains by gradient"
             loss = F.cross_entropy(self.model(obs[idx]), labels[idx])
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -130,7 +133,8 @@ class ImitationTrainer:
                 stale += 1
                 if stale >= cfg.patience:
                     break
-        self.model.load_state_dict(best_state)
+        if best_state is not None:  # max_epochs >= 1, so the first epoch set it
+            self.model.load_state_dict(best_state)
         train_loss, train_acc = self.loss_and_accuracy(train)
         test_loss, test_acc = self.loss_and_accuracy(test)
         pred, _, _ = self.predict(test.obs)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -69,7 +70,7 @@ class OnlineLearner:
             self.hyper = dict(model.hyper)
             self.version = 0
         self.trainer = DQNTrainer(model.train(), dqn, seed=seed)
-        if self.resumed and ckpt.trainer_state is not None:
+        if self.resumed and ckpt is not None and ckpt.trainer_state is not None:
             self.trainer.load_state_dict(ckpt.trainer_state)
         self.credit = 0.0
         self.rejected = 0
@@ -118,7 +119,7 @@ class OnlineLearner:
         """Bump the version, checkpoint it atomically, and return (version, checkpoint bytes)."""
         self.version += 1
         self._since_version = 0
-        common = dict(
+        common: dict[str, Any] = dict(
             model_name=self.model_name,
             hyper=self.hyper,
             layout=self.layout,
