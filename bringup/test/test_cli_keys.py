@@ -40,6 +40,29 @@ def test_keys_generate_into_a_named_folder(tmp_path, capsys):
     assert (tmp_path / "k" / "owner.key").is_file() and (tmp_path / "k" / "owner.pub").is_file()
 
 
+def test_keys_sign_writes_a_signature_the_public_key_verifies(tmp_path, capsys):
+    import shutil
+    from pathlib import Path
+
+    from navhd.security.signing import TrustStore, read_signature
+
+    assert main(["keys", "generate", "--dir", str(tmp_path / "k")]) == 0
+    model = tmp_path / "model.pt"
+    shutil.copyfile(Path(__file__).resolve().parents[2] / "models" / "navhd_dqn" / "model.pt",
+                    model)
+    capsys.readouterr()
+    assert main(["keys", "sign", str(model), "--key",
+                 str(tmp_path / "k" / "navhd_signing.key")]) == 0
+    sig, version, fmt = read_signature(model)
+    TrustStore.from_files([str(tmp_path / "k")]).check(version, fmt, model.read_bytes(),
+                                                       sig.key_id, sig.signature)
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    key = str(tmp_path / "k" / "navhd_signing.key")
+    assert main(["keys", "sign", str(junk), "--key", key]) == 2
+    assert "will not sign an invalid checkpoint" in capsys.readouterr().err
+
+
 def test_keys_zenoh_default_set_opens_a_router_and_lets_the_bridge_in(workspace, capsys):
     zenoh = pytest.importorskip("zenoh")
     with socket.socket() as s:

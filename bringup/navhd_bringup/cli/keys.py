@@ -1,6 +1,8 @@
 """`navhd keys`: the workspace's secrets.
 
     navhd keys generate [--dir .navhd/keys]       the Ed25519 pair that signs models
+    navhd keys sign FILE [--key KEY] [--version V] [--format checkpoint|fixed_point]
+                                                  sign a checkpoint or firmware blob: FILE.sig
     navhd keys zenoh [--out .navhd/zenoh] [--host 127.0.0.1] [--port 7447] [--robot NAME]
                                                   the zenoh link's CA, certificates, passwords
                                                   and the router's / clients' configs
@@ -32,6 +34,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     gen.add_argument("--name", default="navhd_signing", help="file name stem")
     gen.add_argument("--force", action="store_true", help="replace an existing pair")
 
+    sig = sub.add_parser("sign", help="sign a checkpoint or a firmware blob (writes FILE.sig)")
+    sig.add_argument("file", type=Path)
+    sig.add_argument("--key", type=Path, default=DEFAULT_KEYS_DIR / "navhd_signing.key",
+                     help=f"private key (default {DEFAULT_KEYS_DIR}/navhd_signing.key)")
+    sig.add_argument("--version", type=int, default=None,
+                     help="model version to sign as (default: the checkpoint's model_version, "
+                          "or a blob's own)")
+    sig.add_argument("--format", choices=("checkpoint", "fixed_point"), default="checkpoint")
+
     z = sub.add_parser("zenoh", help="the zenoh link's CA, certificates, passwords and configs")
     z.add_argument("--out", type=Path, default=DEFAULT_ZENOH_DIR,
                    help=f"folder to write into (default {DEFAULT_ZENOH_DIR})")
@@ -55,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.action == "generate":
             return _generate(args)
+        if args.action == "sign":
+            return _sign(args)
         return _zenoh(args)
     except (FileExistsError, ValueError, OSError) as exc:
         print(f"navhd keys {args.action}: {exc}", file=sys.stderr)
@@ -67,6 +80,29 @@ def _generate(args: argparse.Namespace) -> int:
     key, pub = generate_keypair(args.dir, args.name, overwrite=args.force)
     kid = Signer.from_file(key).key_id
     print(json.dumps({"private_key": str(key), "public_key": str(pub), "key_id": kid}))
+    return 0
+
+
+def _sign(args: argparse.Namespace) -> int:
+    """Sign FILE as model `version` of its format; the version defaults to the file's own."""
+    from navhd.security.signing import Signer, write_signature
+
+    fmt = 1 if args.format == "checkpoint" else 2  # navhd_msgs/ModelUpdate.FORMAT_*
+    version = args.version
+    if version is None:
+        if fmt == 1:
+            from navhd.checkpoint import CheckpointError, load_checkpoint
+
+            try:
+                version = int(load_checkpoint(args.file).extra.get("model_version", 0))
+            except CheckpointError as exc:
+                raise ValueError(f"will not sign an invalid checkpoint: {exc}") from None
+        else:
+            from navhd.export.fixed_point import from_blob
+
+            version = int(from_blob(args.file.read_bytes()).version)
+    out = write_signature(args.file, Signer.from_file(args.key), version, fmt)
+    print(json.dumps({"file": str(args.file), "signature": str(out), "model_version": version}))
     return 0
 
 
