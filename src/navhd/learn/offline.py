@@ -12,17 +12,16 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torch import nn
 
 from navhd.checkpoint import save_checkpoint
 from navhd.learn.files import load_imitation
 from navhd.learn.imitation import ImitationConfig, ImitationTrainer
-from navhd.models import build
+from navhd.models import Model, build
 
 
 def new_imitation_model(
     model_name: str, d: int, seed: int, hyper: dict[str, Any] | None = None, k: int = 4
-) -> nn.Module:
+) -> Model:
     """A fresh registry model for `d` sensors and `k` actions, its initial weights seeded."""
     torch.manual_seed(seed)
     return build(model_name, d=d, k=k, **(hyper or {}))
