@@ -173,6 +173,8 @@ def loop(firmware_image) -> Iterator[Loop]:
         "zenoh_mode": "peer",
         "zenoh_listen": [f"tcp/127.0.0.1:{zport}"],
         "zenoh_multicast_scouting": False,
+        # These tests push unsigned updates (tests/test_bridge_security.py: signed ones).
+        "allow_unsigned_models": True,
     }
     sim = {"seed": 3, "time_scale": 2.0, "per_sensor_topics": False, "action_timeout": 1.0}
     try:

@@ -12,8 +12,16 @@
     layout_file: bringup/config/microbot_layout.yaml
     zenoh_mode: peer          # peer | client | router | off
     zenoh_connect: []
-    zenoh_listen: []
-    zenoh_multicast_scouting: true
+    zenoh_listen: []          # none: tcp/127.0.0.1:0, this host only (zenoh's own: every interface)
+    zenoh_multicast_scouting: false
+    # The secured link instead: bridge.json5 from `navhd keys zenoh` (TLS client of the router,
+    # with the bridge's certificate and password); it replaces the four zenoh_* keys above.
+    zenoh_config: ''
+    # Whose signed model updates go to the firmware. Left empty here on purpose: `navhd bringup`
+    # gives the workspace's public key (.navhd/keys/navhd_signing.pub) unless --insecure, which
+    # sets allow_unsigned_models instead. Empty and no switch: updates refused (hot swap off).
+    trusted_keys: []
+    allow_unsigned_models: false
 /**/policy_node:
   ros__parameters:
     model: models/navhd_dqn/model.pt

@@ -52,3 +52,34 @@ def test_cli_export(checkpoint, tmp_path):
     assert fp.from_blob((tmp_path / "o" / "navhd_model.bin").read_bytes()).version == 3
     assert main(["export", "--model", str(tmp_path / "missing.pt"), "--out",
                  str(tmp_path / "x")]) == 2
+
+
+def test_cli_export_signs_the_blob(checkpoint, tmp_path, monkeypatch):
+    """--sign-key KEY, the workspace key by default, --no-sign; a missing key is an error."""
+    from navhd_bringup.cli import main
+
+    from navhd.security.signing import TrustStore, generate_keypair, read_signature
+
+    key, pub = generate_keypair(tmp_path / "keys")
+    monkeypatch.setenv("NAVHD_KEYS_DIR", str(tmp_path / "no-keys-here"))
+
+    def export(out: str, *extra: str) -> int:
+        return main(["export", "--model", str(checkpoint), "--out", str(tmp_path / out),
+                     "--observations", "50", "--version", "7", *extra])
+
+    assert export("signed", "--sign-key", str(key)) in (0, 1)
+    blob = tmp_path / "signed" / "navhd_model.bin"
+    sig, version, fmt = read_signature(blob)
+    assert (version, fmt) == (7, 2)  # the blob's model version, FORMAT_FIXED_POINT
+    TrustStore.from_files([str(pub)]).check(version, fmt, blob.read_bytes(), sig.key_id,
+                                            sig.signature)
+    # no workspace key: unsigned; the workspace key (NAVHD_KEYS_DIR/navhd_signing.key): signed
+    assert export("plain") in (0, 1)
+    assert read_signature(tmp_path / "plain" / "navhd_model.bin") is None
+    monkeypatch.setenv("NAVHD_KEYS_DIR", str(tmp_path / "keys"))
+    assert export("default") in (0, 1)
+    assert read_signature(tmp_path / "default" / "navhd_model.bin")[0].key_id == sig.key_id
+    assert export("opted_out", "--no-sign") in (0, 1)
+    assert read_signature(tmp_path / "opted_out" / "navhd_model.bin") is None
+    assert export("bad_key", "--sign-key", str(tmp_path / "missing.key")) == 2
+    assert not (tmp_path / "bad_key").exists()

@@ -1,8 +1,11 @@
 """`navhd export --model DIR/model.pt --out DIR`: quantize a NavHD checkpoint for the firmware.
 
 Writes navhd_model_blob.h (link into the firmware: firmware/models/), navhd_model.bin (send over
-the serial link in ModelChunk frames) and export_report.json, and prints the report. Exits 1 when
-the fixed-point model agrees with the float one on fewer than 99% of held-out observations.
+the serial link in ModelChunk frames), export_report.json and, signed with the workspace's key
+(or --sign-key), navhd_model.bin.sig: the detached Ed25519 signature (navhd.security.signing,
+format FIXED_POINT, the blob's model version) that a bridge with `trusted_keys` requires.
+Prints the report. Exits 1 when the fixed-point model agrees with the float one on fewer than
+99% of held-out observations, 2 on an unusable checkpoint or signing key.
 """
 from __future__ import annotations
 
@@ -11,6 +14,16 @@ import json
 import sys
 from dataclasses import asdict
 from pathlib import Path
+
+FORMAT_FIXED_POINT = 2  # navhd_msgs/ModelUpdate.FORMAT_FIXED_POINT
+SIGNING_KEY_NAME = "navhd_signing.key"
+
+
+def default_signing_key() -> Path:
+    """The workspace's key (`navhd keys generate`, or the first `navhd bringup`)."""
+    from navhd_bringup.security import keys_dir
+
+    return keys_dir() / SIGNING_KEY_NAME
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,6 +34,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--observations", type=int, default=4000,
                         help="held-out simulator frames for the agreement check")
     parser.add_argument("--seed", type=int, default=0, help="seed of the held-out rollouts")
+    sign = parser.add_mutually_exclusive_group()
+    sign.add_argument("--sign-key", type=Path, default=None,
+                      help="Ed25519 private key that signs the blob (writes "
+                           "navhd_model.bin.sig); default: .navhd/keys/navhd_signing.key "
+                           "(under $NAVHD_KEYS_DIR when set) when that file exists, else the "
+                           "blob is left unsigned")
+    sign.add_argument("--no-sign", action="store_true", help="write no signature")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -29,7 +49,16 @@ def run(args: argparse.Namespace) -> int:
 
     from navhd.checkpoint import CheckpointError
     from navhd.export.exporter import AGREEMENT_TARGET, export_checkpoint
+    from navhd.security.signing import Signer
 
+    signer = None
+    key = None if args.no_sign else args.sign_key or default_signing_key()
+    if key is not None and (args.sign_key is not None or key.is_file()):
+        try:
+            signer = Signer.from_file(key)  # before the export: a bad key costs nothing
+        except ValueError as exc:
+            print(f"navhd export: --sign-key: {exc}", file=sys.stderr)
+            return 2
     torch.set_num_threads(1)
     try:
         report = export_checkpoint(args.model, args.out, version=args.version,
@@ -38,7 +67,18 @@ def run(args: argparse.Namespace) -> int:
     except (CheckpointError, ValueError, OSError) as exc:
         print(f"navhd export: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps(asdict(report), indent=2))
+    doc = asdict(report)
+    doc["signature"] = None
+    if signer is not None:
+        from navhd.security.signing import write_signature
+
+        sig = write_signature(report.blob, signer, report.model_version, FORMAT_FIXED_POINT)
+        doc["signature"] = {"file": str(sig), "key_id": signer.key_id}
+    else:
+        why = "--no-sign" if args.no_sign else f"no {key}"
+        print(f"navhd export: the blob is not signed ({why}): a bridge with trusted_keys will "
+              f"refuse it", file=sys.stderr)
+    print(json.dumps(doc, indent=2))
     if not report.meets_target:
         print(f"navhd export: agreement {report.agreement:.4f} is below the "
               f"{AGREEMENT_TARGET:.2f} target", file=sys.stderr)

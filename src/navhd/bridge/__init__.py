@@ -1,13 +1,15 @@
 """The bridge between the firmware's serial link and ROS 2 / zenoh, without ROS or zenoh.
 
 `link.BridgeLink` keeps the serial link up (handshake, silence, reconnect) and sends model
-updates; `uploader.ModelUploader` decides which model the firmware should run and sends it
-from its own thread; `chunking` checks and cuts fixed-point blobs; `keys.KeySpace` names the
-zenoh keys; `zenoh_mirror` opens the zenoh session. `navhd.nodes.bridge_node` is the ROS adapter
-on top.
+updates; `gate.FirmwareGate` decides which updates from the network may reach the firmware
+(navhd.model_gate: signature, newer than the firmware's model); `uploader.ModelUploader`
+decides which model the firmware should run and sends it from its own thread; `chunking` checks
+and cuts fixed-point blobs; `keys.KeySpace` names the zenoh keys; `zenoh_mirror` configures and
+opens the zenoh session. `navhd.nodes.bridge_node` is the ROS adapter on top.
 """
 
 from navhd.bridge.chunking import CheckedBlob, UpdateRefused, check_blob, chunk_blob, reassemble
+from navhd.bridge.gate import FirmwareGate, Outcome
 from navhd.bridge.keys import KeySpace, robot_from_namespace
 from navhd.bridge.link import (
     BridgeLink,
@@ -24,6 +26,7 @@ from navhd.bridge.uploader import ModelUploader, Submitted, UploaderState
 __all__ = [
     "BridgeLink",
     "CheckedBlob",
+    "FirmwareGate",
     "KeySpace",
     "LinkConfig",
     "LinkDown",
@@ -31,6 +34,7 @@ __all__ = [
     "LinkState",
     "LinkStats",
     "ModelUploader",
+    "Outcome",
     "StampMap",
     "Submitted",
     "UpdateRefused",

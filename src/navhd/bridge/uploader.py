@@ -185,7 +185,7 @@ class ModelUploader:
                 if not skip:
                     self._in_flight = checked
                 self._cond.notify_all()
-            if skip:
+            if checked is None or skip:
                 continue  # queued twice (an update and a relink): it is already running
             try:
                 result = self.link.upload_model(checked.version, checked.blob, self.attempts)

@@ -1,8 +1,20 @@
-"""The bridge's zenoh session: configuration from the node's parameters, put and subscribe.
+"""The bridge's zenoh session: its configuration, put and subscribe.
 
 Payloads are opaque bytes here (the node fills them with CDR); this module only knows zenoh.
-Zenoh 1.x peers find each other by multicast scouting unless told otherwise; the tests (and any
-host on a shared network) turn it off and connect or listen on explicit endpoints.
+
+Two ways to configure the session:
+
+- `config_from_file(path)`: a JSON5 file given to zenoh as is (`zenoh.Config.from_file`), e.g.
+  the `bridge.json5` that `navhd keys zenoh` renders (client of a TLS router, usrpwd, ACL);
+- `zenoh_config(mode, connect, listen, multicast_scouting)`: a plain config built from the
+  node's parameters, safe by default: no multicast scouting, and a peer or router with no
+  `listen` endpoints listens on loopback only.
+
+Why the loopback default: zenoh 1.10 left to itself listens on every interface
+(`listen/endpoints` defaults to `tcp/[::]:0` for a peer, `tcp/[::]:7447` for a router: measured
+with `ss -ltn`, `*:<port>`) and scouts by multicast, so an unconfigured bridge would take
+commands from the whole LAN. An explicit empty list would listen nowhere, which leaves a peer
+that nobody can reach.
 """
 
 from __future__ import annotations
@@ -10,23 +22,28 @@ from __future__ import annotations
 import json
 import threading
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 MODES = ("peer", "client", "router")
+# What a peer or router listens on when no endpoint is given: this host only.
+LOOPBACK_LISTEN = {"peer": ["tcp/127.0.0.1:0"], "router": ["tcp/127.0.0.1:7447"], "client": []}
 
 
 def zenoh_config(
     mode: str = "peer",
     connect: list[str] | tuple[str, ...] = (),
     listen: list[str] | tuple[str, ...] = (),
-    multicast_scouting: bool = True,
+    multicast_scouting: bool = False,
 ):
     """A zenoh.Config for the bridge.
 
     Args:
         mode: peer (default: talks to other peers directly), client (through a router), router.
         connect: endpoints to connect to, e.g. ["tcp/192.168.1.10:7447"].
-        listen: endpoints to listen on, e.g. ["tcp/0.0.0.0:7447"].
-        multicast_scouting: find peers on the LAN by multicast (off in tests).
+        listen: endpoints to listen on, e.g. ["tcp/192.168.1.20:7447"]; none: loopback only
+            (`LOOPBACK_LISTEN`), where zenoh's own default is every interface.
+        multicast_scouting: find peers on the LAN by multicast (and be found); off by default.
     """
     import zenoh
 
@@ -38,9 +55,36 @@ def zenoh_config(
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen) or LOOPBACK_LISTEN[mode]))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
     return conf
+
+
+def config_from_file(path: str | Path):
+    """The zenoh.Config in a JSON5 file, as zenoh reads it (it refuses unknown keys).
+
+    Raises:
+        ValueError: the file is missing, unreadable, or not a config zenoh accepts.
+    """
+    import zenoh
+
+    try:
+        return zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        raise ValueError(f"{path}: zenoh cannot load it as a config: {exc}") from None
+
+
+def describe(config) -> str:
+    """mode and endpoints of a config, for a log line."""
+    def get(key: str):
+        try:
+            return json.loads(config.get_json(key))
+        except Exception:  # noqa: BLE001 (a key this zenoh lacks)
+            return None
+
+    return (f"mode {get('mode') or 'peer'}, connect {get('connect/endpoints') or []}, "
+            f"listen {get('listen/endpoints')}, multicast scouting "
+            f"{'on' if get('scouting/multicast/enabled') is not False else 'off'}")
 
 
 class ZenohMirror:
@@ -50,9 +94,12 @@ class ZenohMirror:
         import zenoh
 
         self._zenoh = zenoh
-        self.session = zenoh.open(config)
-        self._publishers: dict[str, object] = {}
-        self._subscribers: list[object] = []
+        try:
+            self.session = zenoh.open(config)
+        except zenoh.ZError as exc:  # a router that refuses us or is down, a port in use
+            raise ConnectionError(f"zenoh could not open a session: {exc}") from None
+        self._publishers: dict[str, Any] = {}  # zenoh.Publisher (zenoh is imported lazily)
+        self._subscribers: list[Any] = []
         self._lock = threading.Lock()
         self.put_errors = 0
 

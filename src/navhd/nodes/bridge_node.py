@@ -11,14 +11,22 @@ Firmware -> host (every frame also put on zenoh as CDR, keys in navhd.bridge.key
   sensor_layout (latched)               mode "mirror" with a layout_file: that layout
 Host -> firmware:
   model_update (navhd_msgs/ModelUpdate, latched)   FORMAT_FIXED_POINT blobs, sent as ModelChunks
+                                                   when navhd.model_gate admits them
   range_array (navhd_msgs/RangeArray, sensor QoS)  mode "host_driven": forwarded to the firmware,
                                                    which infers on them (hardware in the loop)
   zenoh navhd/<robot>/cmd/model_update, navhd/<robot>/cmd/range_array: the same, from zenoh
 
+Every model update, from ROS or zenoh, passes `navhd.bridge.FirmwareGate` (a ModelGate for
+FORMAT_FIXED_POINT whose running version is the firmware's reported model) before the uploader
+sees it: signed by one of `trusted_keys` and newer, or, with the development switch
+`allow_unsigned_models`, any newer one; with neither, none (hot swap disabled). Refusals are
+counted per cause and logged once per cause; undecodable zenoh payloads are counted and their
+log throttled, so a flood from the network cannot flood the log.
+
 The link logic (handshake, silence, reconnect, chunking) and the upload policy (which model the
 firmware should run, resent after a reboot, the newest one sent last) are navhd.bridge
 (`BridgeLink`, `ModelUploader`); this is the adapter.
-docs/BRIDGE.md describes the key space and the link protocol.
+docs/BRIDGE.md describes the key space, the link protocol and the zenoh configuration.
 """
 
 from __future__ import annotations
@@ -36,26 +44,31 @@ from navhd import wire
 from navhd.bridge import (
     BridgeLink,
     CheckedBlob,
+    FirmwareGate,
     KeySpace,
     LinkConfig,
     LinkDown,
     LinkEvents,
     LinkState,
     ModelUploader,
+    Outcome,
     Submitted,
-    UpdateRefused,
     UploadResult,
     robot_from_namespace,
 )
 from navhd.bridge import convert as cv
-from navhd.bridge.zenoh_mirror import ZenohMirror, zenoh_config
+from navhd.bridge.zenoh_mirror import ZenohMirror, config_from_file, describe, zenoh_config
 from navhd.layout import load_layout
+from navhd.model_gate import Update
 from navhd.ros import interface as ri
-from navhd.ros.params import Param, declare
+from navhd.ros.params import Param, ParameterError, declare
+from navhd.security.signing import TrustStore
 from navhd_msgs.msg import Action, Hello, ModelUpdate, RangeArray, SensorLayout, Telemetry
 
 MODES = ("mirror", "host_driven")
 STOP_PERIOD = 0.5  # s between fail-safe STOPs while the link is down
+BAD_INPUT_LOG_PERIOD = 5.0  # s between log lines about bad input from the network
+REFUSALS_LOG_PERIOD = 10.0  # s between summaries of what was counted and not logged meanwhile
 
 
 @dataclass(frozen=True)
@@ -93,13 +106,20 @@ PARAMS = (
     OffIsFalse("zenoh_mode", "peer", "peer | client | router | off",
                choices=("peer", "client", "router", "off")),
     Param("zenoh_connect", (), "zenoh endpoints to connect to, e.g. tcp/10.0.0.2:7447"),
-    Param("zenoh_listen", (), "zenoh endpoints to listen on"),
-    Param("zenoh_multicast_scouting", True, "find zenoh peers by multicast (off in tests)"),
+    Param("zenoh_listen", (), "zenoh endpoints to listen on; none: loopback only "
+          "(tcp/127.0.0.1:0 for a peer), where zenoh's own default is every interface"),
+    Param("zenoh_multicast_scouting", False, "find zenoh peers by multicast, and be found by "
+          "anyone on the LAN"),
+    Param("zenoh_config", "", "zenoh JSON5 config file given to zenoh as is (e.g. bridge.json5 "
+          "from `navhd keys zenoh`: TLS client of the robot link's router); when set, it "
+          "replaces zenoh_mode (except off), zenoh_connect, zenoh_listen and "
+          "zenoh_multicast_scouting"),
+    Param("trusted_keys", (), "Ed25519 public keys (.pub files or folders of them) whose signed "
+          "model updates are sent to the firmware; none: no hot swap unless "
+          "allow_unsigned_models"),
+    Param("allow_unsigned_models", False, "development switch: send unsigned updates to the "
+          "firmware (anyone on the DDS graph or the zenoh network can then replace its model)"),
 )
-
-
-def _bytes(data) -> bytes:
-    return data.tobytes() if hasattr(data, "tobytes") else bytes(data)
 
 
 class BridgeNode(Node):
@@ -117,6 +137,11 @@ class BridgeNode(Node):
         self.action_times: list[float] = []
         self.reported_drops = 0
         self._times_lock = threading.Lock()
+        self.bad_payloads = 0  # zenoh payloads that were not the CDR message of their key
+        self.callback_errors = 0
+        self._summarized: tuple = ((), 0, 0)
+        self._last_summary = -float("inf")
+        trust = self._trust(p["trusted_keys"])
 
         self._make_topics()
         self.link = BridgeLink(
@@ -141,17 +166,40 @@ class BridgeNode(Node):
         self.uploader = ModelUploader(
             self.link, attempts=p["update_attempts"], on_result=self.on_upload_result
         )
-        self.zenoh = self._make_zenoh(p)  # its callbacks may come at once: link and uploader exist
+        self.updates = FirmwareGate(
+            self.uploader, trust, p["allow_unsigned_models"], on_outcome=self.on_update_outcome
+        )
+        self._warn_about_updates(trust)
+        # its callbacks may come at once: link, uploader and gate exist
+        self.zenoh, zenoh_text = self._make_zenoh(p)
         self.uploader.start()
         self.link.start()
         self.create_timer(p["telemetry_period"], self.on_report)
         self.create_timer(STOP_PERIOD / 2, self.on_failsafe)
         self.get_logger().info(
             f"bridging {p['port']} ({self.mode}) as robot '{self.keys.robot}', zenoh "
-            f"{p['zenoh_mode']}"
-            + "".join(f" {k} {p['zenoh_' + k]}" for k in ("connect", "listen") if p["zenoh_" + k])
-            + f", expecting {expected or 'any number of'} sensors"
+            f"{zenoh_text}, expecting {expected or 'any number of'} sensors, model updates: "
+            f"{self.updates.mode}"
         )
+
+    def _trust(self, paths: list[str]) -> TrustStore | None:
+        if not paths:
+            return None
+        try:
+            return TrustStore.from_files(paths)
+        except ValueError as exc:
+            raise ParameterError(f"{self.get_name()}: parameter 'trusted_keys': {exc}") from None
+
+    def _warn_about_updates(self, trust: TrustStore | None) -> None:
+        if self.updates.allow_unsigned:
+            self.get_logger().warning(
+                "allow_unsigned_models is ON: any process on the DDS graph or the zenoh network "
+                "can replace the model the firmware runs (and so what the robot does). "
+                "Development only; configure trusted_keys instead.")
+        elif trust is None:
+            self.get_logger().warning(
+                "no trusted_keys: model updates for the firmware are refused (hot swap "
+                "disabled); the firmware keeps the model it has")
 
     def _make_topics(self) -> None:
         self.action_pub = self.create_publisher(Action, ri.ACTION, ri.COMMAND_QOS)
@@ -177,20 +225,38 @@ class BridgeNode(Node):
             ModelUpdate, ri.MODEL_UPDATE, self.on_model_update, ri.LATCHED_QOS
         )
 
-    def _make_zenoh(self, p: dict) -> ZenohMirror | None:
+    def _make_zenoh(self, p: dict) -> tuple[ZenohMirror | None, str]:
+        """The zenoh session (None when off) and how it was configured, in words."""
+        where = f"{self.get_name()}: parameter"
         if p["zenoh_mode"] == "off":
-            return None
-        zenoh = ZenohMirror(
-            zenoh_config(
-                p["zenoh_mode"],
-                p["zenoh_connect"],
-                p["zenoh_listen"],
-                p["zenoh_multicast_scouting"],
-            )
-        )
+            if p["zenoh_config"]:
+                self.get_logger().warning(
+                    f"zenoh_mode is off: zenoh_config {p['zenoh_config']} is not used")
+            return None, "off"
+        if p["zenoh_config"]:
+            try:
+                config = config_from_file(p["zenoh_config"])
+            except ValueError as exc:
+                raise ParameterError(f"{where} 'zenoh_config': {exc}") from None
+            given = [k for k in ("zenoh_connect", "zenoh_listen") if p[k]]
+            if given:
+                self.get_logger().warning(
+                    f"{' and '.join(given)} ignored: zenoh_config {p['zenoh_config']} decides")
+            what = f"from {p['zenoh_config']} ({describe(config)})"
+        else:
+            try:
+                config = zenoh_config(p["zenoh_mode"], p["zenoh_connect"], p["zenoh_listen"],
+                                      p["zenoh_multicast_scouting"])
+            except ValueError as exc:
+                raise ParameterError(f"{where}s 'zenoh_*': {exc}") from None
+            what = describe(config)
+        try:
+            zenoh = ZenohMirror(config)
+        except ConnectionError as exc:
+            raise ParameterError(f"{self.get_name()}: zenoh {what}: {exc}") from None
         zenoh.subscribe(self.keys.cmd_model_update, self.on_zenoh_model_update)
         zenoh.subscribe(self.keys.cmd_range_array, self.on_zenoh_range_array)
-        return zenoh
+        return zenoh, what
 
     def on_layout(self, msg: SensorLayout) -> None:
         try:
@@ -237,6 +303,8 @@ class BridgeNode(Node):
                 f"the firmware came back with model v{hello.model_version}: re-sending "
                 f"v{want.version}"
             )
+        # after the uploader: an update that waited for this is decided against it
+        self.updates.firmware_reports(hello.model_version)
 
     def on_link_down(self, down: LinkDown) -> None:
         if self.down_since is None:
@@ -247,6 +315,8 @@ class BridgeNode(Node):
 
     def on_hello(self, hello: wire.Hello) -> None:
         self.uploader.note_firmware_model(hello.model_version)
+        if self.link.state is LinkState.UP:  # the handshake's Hello is reported by on_link_up
+            self.updates.firmware_reports(hello.model_version)
         msg = cv.hello_to_ros(hello)
         self.hello_pub.publish(msg)
         self._mirror(self.keys.hello, msg)
@@ -292,7 +362,20 @@ class BridgeNode(Node):
                 f"cannot forward a range_array: {exc}", throttle_duration_sec=5.0
             )
 
+    def _guarded(self, what: str, fn, *args) -> None:
+        """Run a callback on input from the network: a failure is logged and counted."""
+        try:
+            fn(*args)
+        except Exception as exc:  # noqa: BLE001 - any input must leave the bridge running
+            self.callback_errors += 1
+            self.get_logger().error(
+                f"{what}: {type(exc).__name__}: {exc} (ignored; {self.callback_errors} so far)",
+                throttle_duration_sec=BAD_INPUT_LOG_PERIOD)
+
     def on_zenoh_range_array(self, key: str, payload: bytes) -> None:
+        self._guarded(key, self._on_zenoh_range_array, key, payload)
+
+    def _on_zenoh_range_array(self, key: str, payload: bytes) -> None:
         if self.mode != "host_driven":
             self.get_logger().warning(
                 f"ignoring {key}: forwarding frames needs mode host_driven (it switches the "
@@ -305,9 +388,12 @@ class BridgeNode(Node):
             self.on_host_frame(msg)
 
     def on_model_update(self, msg: ModelUpdate) -> None:
-        self.submit_update(msg, "model_update")
+        self._guarded(ri.MODEL_UPDATE, self.submit_update, msg, ri.MODEL_UPDATE)
 
     def on_zenoh_model_update(self, key: str, payload: bytes) -> None:
+        self._guarded(key, self._on_zenoh_model_update, key, payload)
+
+    def _on_zenoh_model_update(self, key: str, payload: bytes) -> None:
         msg = self._decode(key, payload, ModelUpdate)
         if msg is not None:
             self.submit_update(msg, key)
@@ -316,31 +402,41 @@ class BridgeNode(Node):
         try:
             return deserialize_message(payload, msg_type)
         except Exception as exc:  # noqa: BLE001 (rclpy raises its own RMWError / others)
+            self.bad_payloads += 1
             self.get_logger().error(
-                f"ignoring {len(payload)} bytes on {key}: not a CDR {msg_type.__name__} ({exc})"
+                f"ignoring {len(payload)} bytes on {key}: not a CDR {msg_type.__name__} ({exc}); "
+                f"{self.bad_payloads} bad payloads so far",
+                throttle_duration_sec=BAD_INPUT_LOG_PERIOD,
             )
             return None
 
     def submit_update(self, msg: ModelUpdate, origin: str) -> None:
-        v = msg.model_version
+        """Gate a model update (navhd.bridge.FirmwareGate); on_update_outcome logs the result."""
         if msg.format != ModelUpdate.FORMAT_FIXED_POINT:
             self.get_logger().info(
-                f"model update v{v} from {origin} is format {msg.format}, "
-                f"not FORMAT_FIXED_POINT: not for the firmware"
+                f"model update v{msg.model_version} from {origin} is format {msg.format}, "
+                f"not FORMAT_FIXED_POINT: not for the firmware",
+                throttle_duration_sec=BAD_INPUT_LOG_PERIOD,
             )
             return
-        try:
-            checked, outcome = self.uploader.submit(v, _bytes(msg.data), msg.crc32)
-        except UpdateRefused as exc:
-            self.get_logger().error(f"refusing model update v{v} from {origin}: {exc}")
-            return
-        if outcome is Submitted.RUNNING:
-            self.get_logger().info(f"model update v{v} from {origin}: the firmware runs it")
-        else:
-            self.get_logger().info(
-                f"model update v{v} from {origin}: {len(checked.blob)} bytes "
-                f"({checked.model.n}x{checked.model.d}), sending"
-            )
+        self.updates.submit(Update.from_msg(msg, origin))
+
+    def on_update_outcome(self, outcome: Outcome) -> None:
+        """From the thread that decided it (the executor, zenoh's, or the link's)."""
+        u, log = outcome.update, self.get_logger()
+        where = f"model update v{u.version} from {u.origin}"
+        if outcome.refused is not None:
+            if outcome.first_of_cause:
+                log.error(f"refusing {where} ({outcome.refused.cause}): {outcome.refused}; "
+                          f"further refusals for this cause are counted, not logged")
+        elif outcome.waiting:
+            log.info(f"{where}: waiting for the firmware's model version before it is compared",
+                     throttle_duration_sec=BAD_INPUT_LOG_PERIOD)
+        elif outcome.submitted is Submitted.RUNNING:
+            log.info(f"{where}: the firmware runs it")
+        elif outcome.checked is not None:
+            c = outcome.checked
+            log.info(f"{where}: {len(c.blob)} bytes ({c.model.n}x{c.model.d}), sending")
 
     def on_upload_result(self, checked: CheckedBlob, result: UploadResult) -> None:
         """From the upload thread, after each transfer."""
@@ -395,6 +491,21 @@ class BridgeNode(Node):
         if s.dropped != self.reported_drops:
             self.reported_drops = s.dropped
             self.get_logger().warning(f"link: {s.summary()}")
+        self._summarize_refusals()
+
+    def _summarize_refusals(self) -> None:
+        """What was counted and not logged (refusals after the first of a cause, bad payloads):
+        one line when it changed, at most every REFUSALS_LOG_PERIOD s."""
+        refused = self.updates.refused()
+        counts = (tuple(sorted(refused.items())), self.bad_payloads, self.callback_errors)
+        now = time.monotonic()
+        if counts == self._summarized or now - self._last_summary < REFUSALS_LOG_PERIOD:
+            return
+        self._summarized, self._last_summary = counts, now
+        causes = ", ".join(f"{c} {n}" for c, n in sorted(refused.items())) or "none"
+        self.get_logger().warning(
+            f"so far: model updates refused: {causes}; bad zenoh payloads "
+            f"{self.bad_payloads}; failed callbacks {self.callback_errors}")
 
     def destroy_node(self) -> None:
         self.link.close()
