@@ -13,6 +13,7 @@ import json
 import os
 import socket
 import stat
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -33,6 +34,10 @@ CMD = f"navhd/{ROBOT}/cmd/model_update"
 TELEMETRY = f"navhd/{ROBOT}/telemetry"
 OPEN_LIMIT_S = 10.0  # a refused session must be refused within this, not hang
 ARRIVE_S = 10.0  # an allowed sample must arrive within this
+# A refused sample must not arrive within this. Samples from two sessions have no common
+# order, so "after a later allowed one" proves nothing; an allowed put crosses the loopback
+# router in milliseconds, and this is a thousand times that.
+NEVER_S = 1.0
 
 
 def free_port() -> int:
@@ -77,6 +82,14 @@ def put_until_arrives(put: Callable[[bytes], None], inbox: Inbox, key: str, payl
     raise AssertionError(f"{payload!r} on {key} did not arrive within {timeout} s")
 
 
+def never_arrives(inbox: Inbox, key: str, prefix: bytes) -> None:
+    """No sample on `key` whose payload starts with `prefix` arrives within NEVER_S."""
+    def arrived() -> bool:
+        return any(p.startswith(prefix) for p in inbox.payloads(key))
+
+    assert not inbox.wait_for(arrived, NEVER_S), f"a refused {prefix!r} put arrived on {key}"
+
+
 def open_refused(config) -> str:
     """Open a session that must be refused; returns the error. zenoh.open runs in a thread so
     a hang fails the test after OPEN_LIMIT_S instead of blocking it."""
@@ -111,9 +124,31 @@ def config_of(link: zt.ZenohLink, name: str):
 
 @pytest.fixture(scope="module")
 def router(link) -> Iterator[object]:
-    session = zenoh.open(config_of(link, "router"))
-    yield session
-    session.close()
+    """A router-mode Python session, or the production router when NAVHD_ZENOHD names a
+    zenohd binary (`cargo install zenohd --locked`): same config, same tests."""
+    zenohd = os.environ.get("NAVHD_ZENOHD")
+    if not zenohd:
+        session = zenoh.open(config_of(link, "router"))
+        yield session
+        session.close()
+        return
+    log = link.folder / "zenohd.log"
+    with open(log, "wb") as out:  # a file, not a pipe nobody drains
+        proc = subprocess.Popen([zenohd, "-c", str(link.configs["router"])],
+                                stdout=out, stderr=subprocess.STDOUT)
+    port = int(link.endpoint.rsplit(":", 1)[1])
+    deadline = time.monotonic() + OPEN_LIMIT_S
+    while True:  # listening once a TCP connect succeeds
+        assert proc.poll() is None, log.read_text()
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            break
+        except OSError:
+            assert time.monotonic() < deadline, "zenohd is not listening"
+            time.sleep(0.05)
+    yield proc
+    proc.terminate()
+    proc.wait(10)
 
 
 @pytest.fixture(scope="module")
@@ -318,14 +353,12 @@ def test_the_viewer_reads_telemetry_but_its_cmd_put_never_reaches_the_bridge(
         put_until_arrives(lambda p: mirror.put(TELEMETRY, p), viewer_inbox, TELEMETRY, payload)
     # The path to the bridge's cmd subscriber works: the operator's put arrives.
     put_until_arrives(lambda p: op_session.put(CMD, p), bridge_inbox, CMD, b"operator 1")
-    # Now the subscription is known everywhere. The viewer's puts go first, the operator's
-    # after; once the operator's is in, the viewer's (sent earlier, same router) had their
-    # chance. A plain session.put is not filtered by the client (the control test below), so
-    # what drops them is the router's ingress rule.
+    # The subscription is known everywhere now. A plain session.put is not filtered by the
+    # client (the control test below), so what drops the viewer's puts is the router.
     for i in range(5):
         viewer_session.put(CMD, f"viewer {i}".encode())
+    never_arrives(bridge_inbox, CMD, b"viewer")
     put_until_arrives(lambda p: op_session.put(CMD, p), bridge_inbox, CMD, b"operator 2")
-    assert not [p for p in bridge_inbox.payloads(CMD) if p.startswith(b"viewer")]
 
 
 def test_the_viewer_cannot_put_telemetry_either(bridge, operator, viewer):
@@ -335,8 +368,8 @@ def test_the_viewer_cannot_put_telemetry_either(bridge, operator, viewer):
     put_until_arrives(lambda p: mirror.put(TELEMETRY, p), op_inbox, TELEMETRY, b"bridge 1")
     for i in range(5):
         viewer_session.put(TELEMETRY, f"forged {i}".encode())
+    never_arrives(op_inbox, TELEMETRY, b"forged")
     put_until_arrives(lambda p: mirror.put(TELEMETRY, p), op_inbox, TELEMETRY, b"bridge 2")
-    assert not [p for p in op_inbox.payloads(TELEMETRY) if p.startswith(b"forged")]
 
 
 def test_a_certificate_with_another_identitys_password_gets_nothing_through(
@@ -353,10 +386,19 @@ def test_a_certificate_with_another_identitys_password_gets_nothing_through(
         put_until_arrives(lambda p: op_session.put(CMD, p), bridge_inbox, CMD, b"operator 3")
         for i in range(5):
             mixed.put(CMD, f"mixed {i}".encode())
-        put_until_arrives(lambda p: op_session.put(CMD, p), bridge_inbox, CMD, b"operator 4")
-        assert not [p for p in bridge_inbox.payloads(CMD) if p.startswith(b"mixed")]
+        never_arrives(bridge_inbox, CMD, b"mixed")
     finally:
         mixed.close()
+
+
+def test_the_routers_admin_space_answers_no_client(operator):
+    """zenohd enables its admin space (@/<zid>/router/...) whatever the config says; no ACL rule
+    names @/**, so even the operator gets only its own session's local entries."""
+    session, _ = operator
+    own = f"@/{session.zid()}/"
+    replies = list(session.get("@/**", timeout=2.0))
+    assert not [str(r.ok.key_expr) for r in replies
+                if r.ok is not None and not str(r.ok.key_expr).startswith(own)]
 
 
 def test_control_the_same_viewer_put_passes_a_router_whose_acl_allows_it(link, tmp_path):
