@@ -43,6 +43,7 @@ TEMPLATES = REPO / "bringup" / "zenoh"
 ROGUE = 4_000_000_000  # a version nothing legitimate will ever top: it would rule for good
 FORMAT_FIXED_POINT = 2  # navhd_msgs/ModelUpdate.FORMAT_FIXED_POINT
 HELLO = "bridge_node/hello"
+NEVER_S = 2.0  # s a refused put is watched for: an allowed one reaches the bridge in ms
 
 
 @pytest.fixture(scope="module")
@@ -291,6 +292,14 @@ def test_without_keys_or_the_switch_no_update_reaches_the_firmware(firmware_imag
 
 
 # --- the secured zenoh link --------------------------------------------------------------------
+def never(predicate: Callable[[], object], seconds: float) -> None:
+    """`predicate` stays false for `seconds` (what a refused message looks like)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        assert not predicate()
+        time.sleep(0.02)
+
+
 class Inbox:
     """One zenoh subscriber's samples (key, payload, arrival time)."""
 
@@ -339,14 +348,16 @@ def test_through_the_secured_router_the_operator_reads_and_commands_the_viewer_c
             resend_until(lambda: operator.put(keys_of.cmd_model_update, b"operator probe"),
                          lambda: "not a CDR ModelUpdate" in b.bridge.output, 20,
                          "the operator's probe at the bridge", b.procs, period=1.0)
-            # The viewer puts a blob the bridge would take (signed by the owner, newer), then the
-            # operator puts v3: once v3 runs, the viewer's (sent earlier, same router) had
-            # their chance, and the router's ACL dropped them.
+            # The viewer puts a blob the bridge would take (signed by the owner, newer): the
+            # router's ACL drops it. Samples of two sessions have no common order, so this is
+            # watched for a while on its own (an allowed put crosses the router in ms), and
+            # again until the operator's v3 runs and is reported.
             from rclpy.serialization import serialize_message
 
             for _ in range(5):
                 viewer.put(keys_of.cmd_model_update,
                            serialize_message(signed(2, exported(2), owner)))
+            never(lambda: "model update v2 " in b.bridge.output, NEVER_S)
             operator.put(keys_of.cmd_model_update,
                          serialize_message(signed(3, exported(3), owner)))
             b.wait_running(3)
