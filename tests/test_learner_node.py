@@ -12,14 +12,20 @@ def test_live_transitions_become_a_model_the_policy_runs(untrained_checkpoint, t
 
     from navhd.checkpoint import load_checkpoint
     from navhd.ros import interface as ri
+    from navhd.security.signing import Signer, generate_keypair, write_signature
     from navhd_msgs.msg import Action, ModelUpdate, Transition
 
     out = tmp_path / "learner"
+    # signed end to end, as the runner sets it up: the learner signs, the policy trusts the key
+    key, pub = generate_keypair(tmp_path / "keys")
+    start = tmp_path / "start.pt"
+    start.write_bytes(untrained_checkpoint.read_bytes())
+    write_signature(start, Signer.from_file(key), 1, ModelUpdate.FORMAT_CHECKPOINT)
     sim = ("navhd_sim", "sim_node", {"time_scale": 10.0, "seed": 3, "per_sensor_topics": False})
     policy = (
         "navhd",
         "policy_node",
-        {"model": str(untrained_checkpoint), "epsilon": 0.5, "timeout": 1.0},
+        {"model": str(start), "epsilon": 0.5, "timeout": 1.0, "trusted_keys": [str(pub)]},
     )
     learner = (
         "navhd",
@@ -29,6 +35,7 @@ def test_live_transitions_become_a_model_the_policy_runs(untrained_checkpoint, t
             "out": str(out),
             "publish_every": 20,
             "learning_starts": 64,
+            "signing_key": str(key),
         },
     )
     with listener() as lst:

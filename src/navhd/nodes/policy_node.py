@@ -160,8 +160,8 @@ class PolicyNode(Node):
     def _load_startup_model(cls, path: str, trust: TrustStore | None) -> Policy:
         """The `model` file; with trusted keys it must carry a valid signature (`<file>.sig`),
         whose version becomes the running version."""
-        if trust is None:
-            return cls._load(path)
+        if trust is None or not Path(path).is_file():
+            return cls._load(path)  # a missing file is its CheckpointError, not a signature's
         found = read_signature(path)
         if found is None:
             raise ValueError(f"{path} has no signature ({path}.sig) and trusted_keys are "
