@@ -340,7 +340,7 @@ class BridgeLink:
     # --- frames in --------------------------------------------------------------------------
     def _on_frame(self, frame: Frame) -> LinkDown | None:
         fields = frame.fields
-        if frame.msg_type == Hello.TYPE_ID:
+        if isinstance(fields, Hello):
             return self._on_hello(fields)
         if frame.msg_type not in FIRMWARE_FRAMES or self.state is not LinkState.UP:
             self.stats.unexpected += 1
@@ -487,7 +487,7 @@ class BridgeLink:
                 refused = bool(answered and hello)
                 detail = (
                     f"the firmware kept model v{hello.model_version}"
-                    if refused
+                    if refused and hello is not None
                     else f"no answer within {self.config.answer_timeout} s"
                 )
                 self._settle(mark)
