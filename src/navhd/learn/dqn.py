@@ -137,7 +137,7 @@ class DQNTrainer:
         from navhd.models.navhd import NavHD
 
         self._fast = None
-        if self.config.fast_navhd and type(model) is NavHD and FastNavHDUpdate.available():
+        if self.config.fast_navhd and type(model) is NavHD and self.optimizer is not None:
             self._fast = FastNavHDUpdate(model, self.target, self.optimizer)
         self.episodes = 0
         self.env_steps = 0
