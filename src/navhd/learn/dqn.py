@@ -24,6 +24,8 @@ from torch.nn import functional as F
 from navhd.learn.data import TransitionArrays
 from navhd.learn.envs import EpisodeStats, VectorStepper
 from navhd.learn.replay import ReplayBuffer
+from navhd.models import Model
+from navhd.models.reacthd import ReactHD
 
 
 @dataclass
@@ -116,14 +118,14 @@ class DQNTrainer:
         seed: seeds exploration and replay sampling (the model's init is seeded by its caller).
     """
 
-    def __init__(self, model: nn.Module, config: DQNConfig | None = None, seed: int = 0) -> None:
+    def __init__(self, model: Model, config: DQNConfig | None = None, seed: int = 0) -> None:
         if not getattr(model, "supports_rl", True):
             raise ValueError(f"model {getattr(model, 'name', type(model).__name__)!r} has no "
                              "Q-learning rule; it is an imitation baseline")
         self.model = model
         self.config = config or DQNConfig()
-        self.k = model.k
-        self.obs_dim = model.input_dim
+        self.k: int = model.k
+        self.obs_dim: int = model.input_dim
         self.target = copy.deepcopy(model).eval()
         for p in self.target.parameters():
             p.requires_grad_(False)
@@ -197,10 +199,12 @@ class DQNTrainer:
         batch = self.replay.sample(cfg.batch_size)
         targets = double_dqn_targets(self.model, self.target, batch.rewards, batch.next_obs,
                                      batch.dones, cfg.gamma)
-        if self.gradient_free:
-            loss = self.model.q_update(batch.obs, batch.actions, targets)
+        model = self.model
+        if isinstance(model, ReactHD):  # gradient-free: a closed-form update of its memory
+            loss = model.q_update(batch.obs, batch.actions, targets)
             q_mean = float(targets.mean())
         else:
+            assert self.optimizer is not None, "every other RL model trains by gradient"
             q = self.model(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
             loss_t = F.huber_loss(q, targets, delta=cfg.huber_delta)  # equation (6)
             self.optimizer.zero_grad(set_to_none=True)
@@ -281,6 +285,7 @@ def train_loop(
         if len(trainer.replay) >= cfg.learning_starts and vector_steps % cfg.train_freq == 0:
             for _ in range(cfg.gradient_steps):
                 trainer.update()
-        if next_eval is not None and trainer.episodes >= next_eval and on_eval is not None:
+        if (next_eval is not None and eval_every and trainer.episodes >= next_eval
+                and on_eval is not None):
             on_eval()
             next_eval = (trainer.episodes // eval_every + 1) * eval_every
