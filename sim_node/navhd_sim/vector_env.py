@@ -28,7 +28,7 @@ from gymnasium.vector.utils import batch_space
 from navhd.layout import SensorLayout, default_layout
 
 from .profiles import SimConfig, get_profile
-from .world import Worlds
+from .world import OneWorld, Worlds
 
 # infos' keys; each also comes with its "_key" mask.
 _INFO_KEYS = (
@@ -72,7 +72,9 @@ class VectorMicrobotEnv(VectorEnv):
         self.single_action_space = spaces.Discrete(4)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self.worlds = Worlds(cfg, self.layout, num_envs)
+        # One world steps in plain floats (OneWorld: the same rules, ~3x faster at n = 1).
+        self.worlds = OneWorld(cfg, self.layout) if num_envs == 1 else Worlds(
+            cfg, self.layout, num_envs)
         self._rng = np.random.default_rng(seed)
         self._np_random_seed = seed
         self._needs_reset = np.zeros(num_envs, dtype=bool)

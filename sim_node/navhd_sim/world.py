@@ -387,6 +387,17 @@ class OneWorld(Worlds):
         self.sense(0, rng)
         return self.outcome_one(collided, out)
 
+    def step_kinematic(
+        self, wheels: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, ...]:
+        """`Worlds.step_kinematic` for the one world: `step_one` with the closed-form motion,
+        its results as [1] arrays (a one-env VectorMicrobotEnv steps this way)."""
+        vl, vr = wheels[0].tolist()
+        reward, terminated, truncated, collision, out = self.step_one(
+            (vl, vr), rng, self.move_kinematic_one)
+        return (np.array([reward]), np.array([terminated]), np.array([truncated]),
+                np.array([collision]), np.array([out]))
+
     def wheel_command_one(self, v_left: float, v_right: float) -> tuple[float, float]:
         """`wheel_command` in plain floats."""
         cfg = self.cfg
