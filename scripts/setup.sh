@@ -99,6 +99,21 @@ if ! fresh navhd-msgs "$h" || ! "$VENV/bin/python" -c 'import navhd_msgs.msg' >/
   stamp navhd-msgs "$h"
 fi
 
+# --- 4b. tf2_msgs (/tf, /tf_static): no wheel ships it, so its one message is built here -------
+h=$(hash_of scripts/setup/tf2_msgs/CMakeLists.txt scripts/setup/tf2_msgs/package.xml \
+  scripts/setup/tf2_msgs/msg/TFMessage.msg requirements/requirements.lock)
+if ! fresh tf2-msgs "$h" || ! "$VENV/bin/python" -c 'import tf2_msgs.msg' >/dev/null 2>&1; then
+  say "building tf2_msgs/msg/TFMessage with rosidl"
+  rm -rf build/tf2_msgs
+  export AMENT_PREFIX_PATH=$VENV CMAKE_PREFIX_PATH=$VENV PATH=$VENV/bin:$PATH
+  { cmake -S scripts/setup/tf2_msgs -B build/tf2_msgs -G Ninja -DCMAKE_PREFIX_PATH="$VENV" \
+      -DCMAKE_INSTALL_PREFIX="$VENV" -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF \
+    && cmake --build build/tf2_msgs && cmake --install build/tf2_msgs; } > build/tf2_msgs.log 2>&1 \
+    || { tail -30 build/tf2_msgs.log >&2; die "building tf2_msgs failed (full log: build/tf2_msgs.log)"; }
+  "$VENV/bin/python" -c 'from tf2_msgs.msg import TFMessage' || die "tf2_msgs built but does not import"
+  stamp tf2-msgs "$h"
+fi
+
 # --- 5. our packages and the ament index --------------------------------------------------------
 h=$(hash_of src/setup.py src/setup.cfg src/package.xml sim_node/setup.py sim_node/setup.cfg \
   sim_node/package.xml bringup/setup.py bringup/setup.cfg bringup/package.xml scripts/setup/ament_layout.py)
