@@ -160,6 +160,23 @@ class Worlds:
             self.chaser_timer[i, j] = rng.integers(lo_s, hi_s + 1)
             self.chaser_pause[i, j] = 0
 
+    def hold_chaser_phase(self, idx: np.ndarray | list[int], mode: int, steps: int) -> None:
+        """Keep the chasers of worlds `idx` in `mode` (WALK / CHASE) for the next `steps` steps.
+
+        For sessions whose phases are scripted (the paper's user play: walk, then chase): the
+        phase timer is set past `steps`, so the state machine does not switch on its own; pauses
+        still start at random while chasing. Entering a phase clears a pause, as a switch does.
+        """
+        if mode not in (WALK, CHASE):
+            raise ValueError(f"mode must be WALK ({WALK}) or CHASE ({CHASE}), got {mode!r}")
+        if not isinstance(steps, int | np.integer) or steps < 0:
+            raise ValueError(f"steps must be an int >= 0, got {steps!r}")
+        rows = np.asarray(idx, dtype=np.int64)
+        entering = self.chaser_mode[rows] != mode
+        self.chaser_pause[rows] = np.where(entering, 0, self.chaser_pause[rows])
+        self.chaser_mode[rows] = mode
+        self.chaser_timer[rows] = int(steps) + 1  # update_chasers counts down before it checks
+
     # ------------------------------------------------------------------ one control step
     def wheel_command(self, wheels: np.ndarray) -> np.ndarray:
         """Commanded (v_left, v_right) [n, 2] -> what the motors do: latency, asymmetry, limits."""
@@ -556,6 +573,29 @@ class OneWorld(Worlds):
             self.gap[0], self.oob[0] = scalar.clearance(
                 pose, cfg.robot_length, cfg.robot_width, self.arena, cfg.walls, circles
             )
+
+    def observe_layout(
+        self, sensors: SensorModel, rng: np.random.Generator | None = None
+    ) -> np.ndarray:
+        """What another sensor layout reads in the current state: float32 [d] observation.
+
+        Several layouts can so be read from one trajectory (datasets that differ only in the
+        sensor count). Draws nothing from the world's generator, so the episode does not depend
+        on which layouts are read; a noisy profile's noise comes from `rng`, required then.
+
+        Args:
+            sensors: `SensorModel(layout, arena)` of the layout, built once by the caller.
+            rng: the noise's generator (noisy profiles only).
+        """
+        if self.cfg.has_noise and rng is None:
+            raise ValueError(f"profile {self.cfg.name!r} is noisy: pass the noise's rng")
+        pose = tuple(self.pose[0].tolist())
+        dist = np.array([scalar.sensor_distances(sensors, pose, self.circles[0].tolist())])
+        if self.cfg.has_noise:
+            assert rng is not None
+            dist = apply_sonar_noise(dist, self.cfg, sensors.min_range, rng)
+        scaled = sensors.to_rep117(dist)[0] / sensors.max_range
+        return np.minimum(np.maximum(scaled, 0.0), 1.0).astype(np.float32)
 
     def observation_one(self) -> np.ndarray:
         """float32 [d] observation, from the last sensor frame."""

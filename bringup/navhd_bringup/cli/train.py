@@ -24,7 +24,7 @@ from navhd.learn.dqn import DQNConfig, DQNTrainer, train_loop
 from navhd.learn.evaluate import evaluate
 from navhd.learn.imitation import ImitationConfig, ImitationTrainer
 from navhd.models import MODELS, build
-from navhd_bringup.cli.envs import SIM, make_demonstrator, make_vector_env
+from navhd_bringup.cli.envs import SIM, make_demonstrator, make_vector_env, sim_layout
 
 DQN_COLUMNS = ["episode", "env_steps", "updates", "wall_s", "eval_reward_mean", "eval_reward_std",
                "eval_distance_mean", "eval_distance_std", "eval_collisions", "epsilon"]
@@ -318,7 +318,11 @@ def _train_imitation(cfg: dict[str, Any], out: Path, progress: bool) -> int:
         if history > 1:
             raise ValueError("navhd-perm needs whole episodes to stack frames: train it on the "
                              "live demonstrator (no --data)")
-        data = load_imitation(cfg["data"])
+        # The sim evaluates with `layout` (8 sensors without --sensors): a file must match it.
+        width = None
+        if cfg["env"] == SIM:
+            width = len(layout) if layout is not None else len(sim_layout(None))
+        data = load_imitation(cfg["data"], width=width)
     else:
         env = make_vector_env(8, seed, env=cfg["env"], profile=cfg["profile"], layout=layout)
         layout = getattr(env, "layout", layout)

@@ -41,8 +41,13 @@ def save_npz(path: str | Path, data: ImitationData | TransitionArrays) -> None:
         np.savez(path, **data._asdict())
 
 
-def load_imitation(paths: Sequence[str | Path]) -> ImitationData:
-    """Read (obs, action) pairs from .npz files and/or rosbag2 recordings."""
+def load_imitation(paths: Sequence[str | Path], width: int | None = None) -> ImitationData:
+    """Read (obs, action) pairs from .npz files and/or rosbag2 recordings.
+
+    Args:
+        width: the sensor count the caller trains for (e.g. `navhd train --sensors`); a file
+            with another is a DataError naming it (else the mismatch surfaces late, in a matmul).
+    """
     parts: list[ImitationData] = []
     bags = [p for p in paths if is_bag(p)]
     for p in paths:
@@ -50,13 +55,21 @@ def load_imitation(paths: Sequence[str | Path]) -> ImitationData:
             data = load_npz(p)
             if not isinstance(data, ImitationData):  # a transition file also holds pairs
                 data = ImitationData(data.obs, data.actions)
+            _check_width(data, width, str(p))
             parts.append(data)
     if bags:
         obs, actions, _stats = bag_io.read_imitation([str(b) for b in bags])
         parts.append(ImitationData(obs, actions))
+        _check_width(parts[-1], width, ", ".join(str(b) for b in bags))
     if not parts:
         raise DataError("no data files given")
     return ImitationData.concat(parts)
+
+
+def _check_width(data: ImitationData, width: int | None, source: str) -> None:
+    if width is not None and data.obs.shape[1] != width:
+        raise DataError(f"{source}: observations have {data.obs.shape[1]} sensors, "
+                        f"expected {width}")
 
 
 def load_transitions(paths: Sequence[str | Path]) -> TransitionArrays:
