@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ModelChunk.msg"
   "msg/Telemetry.msg"
   "msg/Hello.msg"
+  "msg/DriveMode.msg"
   DEPENDENCIES std_msgs
 )
 
