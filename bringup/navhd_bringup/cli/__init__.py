@@ -21,6 +21,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "record": ("navhd_bringup.cli.record", "record a demonstrator or teleop dataset to rosbag2"),
     "demo": ("navhd_bringup.cli.demo", "the main job: closed-loop sim + policy run, bag, summary"),
     "keys": ("navhd_bringup.cli.keys", "model signing keys and the zenoh link's certificates"),
+    "experiment": ("navhd_bringup.cli.experiment", "run the paper's experiments to results/NAME"),
+    "report": ("navhd_bringup.cli.report", "write docs/RESULTS.md and plots from results/"),
 }
 
 
