@@ -18,8 +18,10 @@ loud warning from each node). Parameters given with --set win over all of this.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from navhd.security.signing import (
@@ -40,6 +42,18 @@ FORMAT_CHECKPOINT = 1  # navhd_msgs/ModelUpdate.FORMAT_CHECKPOINT
 
 def keys_dir() -> Path:
     return Path(os.environ.get(KEYS_ENV) or DEFAULT_KEYS_DIR)
+
+
+@contextlib.contextmanager
+def workspace_lock() -> Iterator[None]:
+    """Held while the key pair is made and the startup model signed: two scenarios started at
+    once on a fresh clone (or the two workers of `make test`) would otherwise each make a key
+    pair, and one would sign the model with a key the other then replaces."""
+    folder = keys_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)  # released when the file closes
+        yield
 
 
 def workspace_keys(log: Callable[[str], None]) -> tuple[Path, Path]:
@@ -84,14 +98,15 @@ def secure_overrides(nodes: Iterable[str], params: Callable[[str], dict],
     if insecure:
         log("INSECURE: --insecure given: model updates are accepted unsigned")
         return {n: {"allow_unsigned_models": True} for n in nodes if n in VERIFIERS}
-    key, pub = workspace_keys(log)
     out: dict[str, dict] = {}
-    for node in nodes:
-        if node in VERIFIERS:
-            out[node] = {"trusted_keys": [str(pub)]}
-            model = params(node).get("model")
-            if node == "policy_node" and model:
-                sign_if_unsigned(Path(model), key, pub, log)
-        elif node in SIGNERS:
-            out[node] = {"signing_key": str(key)}
+    with workspace_lock():
+        key, pub = workspace_keys(log)
+        for node in nodes:
+            if node in VERIFIERS:
+                out[node] = {"trusted_keys": [str(pub)]}
+                model = params(node).get("model")
+                if node == "policy_node" and model:
+                    sign_if_unsigned(Path(model), key, pub, log)
+            elif node in SIGNERS:
+                out[node] = {"signing_key": str(key)}
     return out

@@ -69,3 +69,36 @@ def test_insecure_is_explicit_and_gives_no_keys(keys):
 def test_a_scenario_without_model_updates_needs_no_key(keys):
     assert security.secure_overrides(["sim_node"], lambda n: {}, print) == {}
     assert not keys.exists()
+
+
+RACE = """
+import sys
+from navhd_bringup import security
+from navhd_bringup.runner import Runner
+
+runner = Runner("sim_policy", overrides={"policy_node": {"model": sys.argv[1]}})
+sys.stdin.readline()  # both processes wait here, then secure the scenario at the same moment
+security.secure_overrides(["policy_node"], runner.params_of, print)
+"""
+
+
+def test_two_scenarios_started_at_once_on_a_fresh_workspace_share_one_key(keys, model):
+    """The two workers of `make test` (or two terminals) securing a fresh clone at once: one key
+    pair is made, and the model's signature verifies with it (each process checks it)."""
+    import os
+    import subprocess
+    import sys
+
+    procs = [subprocess.Popen([sys.executable, "-c", RACE, str(model)], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              env=os.environ.copy()) for _ in range(4)]
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert [p.returncode for p in procs] == [0] * 4, [err[-2000:] for _, err in outs]
+    made = sum("made this workspace's model signing key pair" in out for out, _ in outs)
+    signed = sum("signed " in out for out, _ in outs)
+    assert (made, signed) == (1, 1)
+    assert sorted(p.name for p in keys.iterdir()) == [".lock", "navhd_signing.key",
+                                                       "navhd_signing.pub"]

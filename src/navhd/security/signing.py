@@ -220,7 +220,9 @@ def write_signature(model_path: str | Path, signer: Signer, version: int, fmt: i
     data = Path(model_path).read_bytes()
     sig = signer.sign(version, fmt, data)
     out = signature_path(model_path)
-    out.write_text(sig.to_json(version, fmt, data))
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    tmp.write_text(sig.to_json(version, fmt, data))
+    os.replace(tmp, out)  # a reader sees no signature or a whole one, never half
     return out
 
 
