@@ -21,7 +21,8 @@ def test_every_type_crosses_process_boundary():
     from ros_samples import sample_messages, topic_for
 
     assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    assert os.environ["ROS_DOMAIN_ID"] == os.environ["NAVHD_TEST_DOMAIN_ID"]
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+    assert int(os.environ["ROS_DOMAIN_ID"]) == int(os.environ["NAVHD_TEST_DOMAIN_ID"]) + worker
     expected = sample_messages()
     publisher = subprocess.Popen([sys.executable, str(HELPERS / "echo_publisher.py")])
     context = rclpy.Context()

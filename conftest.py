@@ -1,0 +1,27 @@
+"""DDS isolation for every test folder (tests/, src/test, sim_node/test, bringup/test).
+
+DDS discovery stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: the default multicasts
+out of the network interface) and each test process gets its own ROS_DOMAIN_ID, so concurrent runs
+(two checkouts, CI beside a developer) and the two pytest-xdist workers of one `make test` never
+hear each other. Child processes (the nodes a test starts) inherit both.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_LOCALHOST_ONLY", None)
+if "NAVHD_TEST_DOMAIN_ID" not in os.environ:
+    # Odd ids 1..99, pid-derived: unique among live runs. xdist's workers inherit the
+    # controller's value and add their index, so a run holds two adjacent ids.
+    os.environ["NAVHD_TEST_DOMAIN_ID"] = str(1 + 2 * (os.getpid() % 50))
+
+
+def domain_of_this_worker() -> str:
+    """This process's ROS_DOMAIN_ID: the run's id plus the xdist worker's index (gw0, gw1)."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or "0"
+    return str(int(os.environ["NAVHD_TEST_DOMAIN_ID"]) + int(worker))
+
+
+os.environ["ROS_DOMAIN_ID"] = domain_of_this_worker()
