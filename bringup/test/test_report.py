@@ -24,15 +24,17 @@ def _write(path: Path, columns: list[str], rows: list[dict]) -> None:
         w.writerows(rows)
 
 
-def _curves(exp: str, models: list[str], episodes: dict[str, int], rng) -> list[dict]:
+def _curves(exp: str, models: list[str], episodes: dict[str, int], rng,
+            sensors: int = 8) -> list[dict]:
     rows = []
     for model in models:
         for seed in SEEDS:
             for ep in range(100, episodes.get(model, 1000) + 1, 100):
-                reward = LEVEL[model] * ep / 1000 + rng.normal(0, 20)
+                reward = LEVEL[model] * ep / 1000 * (8 / sensors) ** 0.2 + rng.normal(0, 20)
                 rows.append({
-                    "experiment": exp, "run": f"{model}-s{seed}", "model": model, "seed": seed,
-                    "sensors": 8, "profile": "nominal", "episode": ep, "env_steps": ep * 50,
+                    "experiment": exp, "run": f"{model}-d{sensors}-s{seed}", "model": model,
+                    "seed": seed, "sensors": sensors, "profile": "nominal", "episode": ep,
+                    "env_steps": ep * 50,
                     "updates": ep * 40, "wall_s": ep * 0.5, "eval_reward_mean": f"{reward:.3f}",
                     "eval_reward_std": 50.0, "eval_distance_mean": f"{reward / 100:.3f}",
                     "eval_distance_std": 0.5, "eval_collisions": 3, "epsilon": 0.1})
@@ -48,7 +50,8 @@ def _runs(exp: str, runs: list[str], stage: str, status: str = "done") -> list[d
 
 def make_results(root: Path) -> Path:
     """results/ with fig4a (complete), fig4b (test episodes), fig4c (partial, no NavHD of its
-    own), fig5a (imitation), table4; fig4d and fig5b not run."""
+    own), fig5a (imitation, no runs.csv), fig5b (8 against 108 sensors), table4; fig4d not
+    run."""
     rng = np.random.default_rng(2024)
     res = root / "results"
     _write(res / "fig4a" / schema.CURVES, schema.CURVES_COLUMNS,
@@ -84,6 +87,9 @@ def make_results(root: Path) -> Path:
            _curves("fig4c", ["dnn-qual", "ldc"], {"dnn-qual": 500}, rng))
     _write(res / "fig4c" / schema.RUNS, schema.RUNS_COLUMNS,
            _runs("fig4c", ["dnn-qual-s0", "ldc-s0"], "dqn", status="running"))
+
+    _write(res / "fig5b" / schema.CURVES, schema.CURVES_COLUMNS,
+           _curves("fig5b", ["navhd"], {}, rng) + _curves("fig5b", ["navhd"], {}, rng, 108))
 
     imitation = []
     for model, base in [("navhd", 0.63), ("dnn", 0.60), ("reacthd", 0.50)]:
@@ -136,15 +142,16 @@ def _row(section: str, first_cell: str) -> list[str]:
 def test_every_figure_is_reported_or_said_not_run(report):
     root, _, out, files = report
     text = files[out].decode()
-    for exp in ["fig4a", "fig4b", "fig4c", "fig5a", "table4"]:
+    for exp in ["fig4a", "fig4b", "fig4c", "fig5a", "fig5b", "table4"]:
         assert f"Produced by `navhd experiment {exp}`" in _section(text, exp)
-    for exp in ["fig4d", "fig5b"]:
-        assert f"not run yet: `navhd experiment {exp}`" in _section(text, exp)
+        assert "not run yet" not in _section(text, exp)
+    assert "not run yet: `navhd experiment fig4d`" in _section(text, "fig4d")
+    assert "No runs.csv" in _section(text, "fig5a") and "Partial" not in _section(text, "fig5a")
     assert f"{schema.TEST_SEED_BASE} + s" in text and "last checkpoint" in text
     assert str(root) not in text and "/opt/venv" not in text
     plots = sorted(p.name for p in files if p.suffix == ".png")
     assert plots == ["fig4a-curves.png", "fig4b-episodes.png", "fig4c-curves.png",
-                     "fig5a-imitation.png"]
+                     "fig5a-imitation.png", "fig5b-curves.png"]
     for name in plots:
         assert f"](results/{name})" in text
 
@@ -154,7 +161,7 @@ def test_fig4a_headline_numbers_are_the_per_seed_final_evaluations(report):
     sec = _section(files[out].decode(), "fig4a")
     with (res / "fig4a" / schema.CURVES).open() as f:
         final = [float(r["eval_reward_mean"]) for r in csv.DictReader(f)
-                 if r["model"] == "dnn" and r["episode"] == "1000"]
+                 if r["model"] == "dnn" and r["episode"] == "1000"]  # the last evaluation
     assert len(final) == len(SEEDS)
     navhd, dnn = _row(sec, "navhd"), _row(sec, "dnn")
     assert dnn[1] == "5" and dnn[2] == f"{np.mean(final):.1f}"
@@ -194,6 +201,14 @@ def test_partial_grid_is_compared_at_the_episode_every_run_reached(report):
     assert "NavHD does not beat LDC here because of a made-up reason." in sec
 
 
+def test_sensor_counts_are_told_apart_and_8_is_the_reference(report):
+    _, _, out, files = report
+    sec = _section(files[out].decode(), "fig5b")
+    assert _row(sec, "navhd (8 sensors)")[4] == "(reference)"
+    row = _row(sec, "navhd (108 sensors)")
+    assert row[1] == "5" and "converges lower" in row[-1]
+
+
 def test_fig5a_and_table4_put_the_paper_beside_ours(report):
     _, _, out, files = report
     text = files[out].decode()
@@ -223,7 +238,7 @@ def test_cli_writes_then_check_passes_and_catches_a_changed_csv(tmp_path, capsys
     assert main(args + ["--check"]) == 1  # nothing written yet
     assert main(args) == 0
     written = {p: p.read_bytes() for p in (tmp_path / "docs").rglob("*") if p.is_file()}
-    assert out in written and len(written) == 5
+    assert out in written and len(written) == 6
     assert main(args + ["--check"]) == 0
     assert main(args) == 0
     assert {p: p.read_bytes() for p in written} == written

@@ -56,8 +56,10 @@ def _new_figure() -> Figure:
 
 
 def curves_png(series: Sequence[Series], *, title: str, xlabel: str, ylabel: str,
-               log2_x: bool = False, markers: bool = False) -> bytes:
-    """Lines of the mean with a shaded 95% band, one per series."""
+               log2_x: bool = False, markers: bool = False,
+               points: Sequence[tuple[float, float, str]] = ()) -> bytes:
+    """Lines of the mean with a shaded 95% band, one per series; `points` (x, y, label) are
+    single values drawn as black stars (the paper's numbers)."""
     with matplotlib.style.context("default"):
         fig = _new_figure()
         ax = fig.add_subplot()
@@ -69,6 +71,9 @@ def curves_png(series: Sequence[Series], *, title: str, xlabel: str, ylabel: str
             if band:
                 xs, los, his = zip(*band, strict=True)
                 ax.fill_between(xs, los, his, color=line.get_color(), alpha=0.2, linewidth=0)
+        for x, y, label in points:
+            ax.plot([x], [y], linestyle="none", marker="*", markersize=10, color="black",
+                    label=label)
         if log2_x:
             ax.set_xscale("log", base=2)
             ticks = sorted({x for s in series for x in s.x})
@@ -78,7 +83,7 @@ def curves_png(series: Sequence[Series], *, title: str, xlabel: str, ylabel: str
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
-        if series:
+        if series or points:
             ax.legend(fontsize=8)
         return _png(fig)
 
