@@ -30,6 +30,7 @@ import pytest
 import yaml
 from navhd_bringup.runner import Runner, config_path
 from navhd_bringup.scenarios import SCENARIOS, NodeSpec
+from waiting import wait_for
 
 from navhd.ros import interface as ri
 from navhd_msgs.msg import Action
@@ -120,30 +121,31 @@ class Log:
             return "\n".join(self.lines[-n:])
 
 
+class NodeWatch:
+    """A Runner node as `waiting.Watched`: its death ends a wait, its log lines are its output."""
+
+    def __init__(self, node, log: Log) -> None:
+        self.node, self.log, self.name = node, log, node.spec.name
+
+    def alive(self) -> bool:
+        return self.node.process.poll() is None
+
+    @property
+    def output(self) -> str:
+        return "\n".join(self.log.of(self.name))
+
+
 class Scenario:
     """A scenario started by the Runner, a listener in its namespace, and condition waits."""
 
     def __init__(self, runner: Runner, log: Log, lst) -> None:
         self.runner, self.log, self.lst = runner, log, lst
 
-    def dead(self) -> list[str]:
-        return [
-            f"{n.spec.name} exited with {n.process.poll()}"
-            for n in self.runner.nodes
-            if n.process.poll() is not None
-        ]
+    def watched(self) -> list[NodeWatch]:
+        return [NodeWatch(n, self.log) for n in self.runner.nodes]
 
     def wait_for(self, what: str, predicate: Callable[[], object], timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            dead = self.dead()
-            if dead:
-                raise AssertionError(f"{'; '.join(dead)} waiting for {what}\n{self.log.tail()}")
-            if time.monotonic() > deadline:
-                raise AssertionError(
-                    f"timed out after {timeout:.0f} s waiting for {what}\n{self.log.tail()}"
-                )
-            time.sleep(0.05)
+        wait_for(predicate, timeout, what, procs=self.watched(), poll=0.05)
 
     def wait_until_up(self) -> None:
         """Every node has logged the line that ends its __init__ (in the graph is not enough:
@@ -176,7 +178,8 @@ def run_scenario(
             scenario = Scenario(runner, log, lst)
             scenario.wait_until_up()
             yield scenario
-            assert not scenario.dead(), f"{scenario.dead()}\n{log.tail()}"
+            dead = [w.name for w in scenario.watched() if not w.alive()]
+            assert not dead, f"{dead} exited\n{log.tail()}"
         finally:
             runner.stop()
     exits = {n.spec.name: n.returncode for n in runner.nodes}
