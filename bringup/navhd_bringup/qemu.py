@@ -9,6 +9,7 @@ re-exports this module and turns a missing tool into a skip) use the same launch
 
 from __future__ import annotations
 
+import fcntl
 import re
 import shutil
 import socket
@@ -53,16 +54,21 @@ def build_image(board: str, target: str) -> Path:
     if not TOOLCHAIN.is_file():
         raise RuntimeError(f"no firmware sources at {FIRMWARE_DIR} (needs a NavHD checkout)")
     out = REPO / "build" / f"firmware-{board.split('-')[0]}"
-    gen = ["-G", "Ninja"] if shutil.which("ninja") else []
-    steps = []
-    if not (out / "CMakeCache.txt").exists():
-        steps.append(["cmake", "-S", str(FIRMWARE_DIR), "-B", str(out), *gen,
-                      f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}", f"-DNAVHD_BOARD={board}"])
-    steps.append(["cmake", "--build", str(out), "--target", target])
-    for cmd in steps:
-        done = subprocess.run(cmd, capture_output=True, text=True)
-        if done.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stdout}\n{done.stderr}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # One build at a time per board folder: the two workers of `make test` (or a test beside
+    # `make firmware`) would otherwise configure and write the same folder at once.
+    with open(out.parent / f".firmware-{board}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        gen = ["-G", "Ninja"] if shutil.which("ninja") else []
+        steps = []
+        if not (out / "CMakeCache.txt").exists():
+            steps.append(["cmake", "-S", str(FIRMWARE_DIR), "-B", str(out), *gen,
+                          f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}", f"-DNAVHD_BOARD={board}"])
+        steps.append(["cmake", "--build", str(out), "--target", target])
+        for cmd in steps:
+            done = subprocess.run(cmd, capture_output=True, text=True)
+            if done.returncode != 0:
+                raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stdout}\n{done.stderr}")
     return out / f"{target}.elf"
 
 
