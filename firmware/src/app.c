@@ -17,8 +17,7 @@ static void send(navhd_app_t *app, uint8_t type)
 
 static void send_hello(navhd_app_t *app)
 {
-    memset(&app->tx, 0, sizeof app->tx);
-    navhd_hello_t *h = &app->tx.hello;
+    navhd_hello_t *h = &app->tx.hello; /* every field set below: no memset needed */
     h->protocol_version = NAVHD_HELLO_PROTOCOL_VERSION;
     h->firmware_version = NAVHD_FIRMWARE_VERSION;
     h->model_version = app->model_blob ? app->model.version : 0u;
@@ -34,27 +33,37 @@ static void stamp_now(navhd_stamp_t *stamp)
     stamp->nanosec = (ms % 1000u) * 1000000u;
 }
 
+/* Wheel speeds per action (Action.msg: STOP, FORWARD, FORWARD_LEFT, FORWARD_RIGHT), left then
+ * right; a table is smaller than the switch it replaces. */
+static const int8_t k_wheels[NAVHD_ACTION_NUM_ACTIONS][2] = {
+    {0, 0},
+    {NAVHD_MOTOR_SPEED, NAVHD_MOTOR_SPEED},
+    {NAVHD_MOTOR_SPEED / 2, NAVHD_MOTOR_SPEED},
+    {NAVHD_MOTOR_SPEED, NAVHD_MOTOR_SPEED / 2},
+};
+
 static void drive(navhd_app_t *app, uint8_t action)
 {
-    int8_t left = 0, right = 0;
-    switch (action) {
-    case NAVHD_ACTION_FORWARD: left = right = NAVHD_MOTOR_SPEED; break;
-    case NAVHD_ACTION_FORWARD_LEFT: left = NAVHD_MOTOR_SPEED / 2; right = NAVHD_MOTOR_SPEED; break;
-    case NAVHD_ACTION_FORWARD_RIGHT: left = NAVHD_MOTOR_SPEED; right = NAVHD_MOTOR_SPEED / 2; break;
-    default: break;
-    }
-    if (hal_motors(left, right) != NAVHD_OK) app->motor_errors++;
-    app->motors_on = (uint8_t)(left != 0 || right != 0);
+    if (action >= NAVHD_ACTION_NUM_ACTIONS) action = NAVHD_ACTION_STOP; /* a model with k > 4 */
+    const int8_t *w = k_wheels[action];
+    if (hal_motors(w[0], w[1]) != NAVHD_OK) app->motor_errors++;
+    app->motors_on = (uint8_t)(action != NAVHD_ACTION_STOP);
+}
+
+/* A STOP of the firmware's own, no scores: what every decision starts from. */
+__attribute__((noinline)) static void stop_action(navhd_action_t *action, const navhd_stamp_t *stamp)
+{
+    memset(action, 0, sizeof *action);
+    action->header = *stamp;
+    action->source = NAVHD_ACTION_SOURCE_FIRMWARE;
+    action->action = NAVHD_ACTION_STOP;
+    for (unsigned a = 0; a < 4u; ++a) action->scores[a] = __builtin_nanf("");
 }
 
 navhd_status_t navhd_app_decide(navhd_app_t *app, const navhd_range_array_t *ranges,
                                 navhd_action_t *action)
 {
-    memset(action, 0, sizeof *action);
-    action->header = ranges->header;
-    action->source = NAVHD_ACTION_SOURCE_FIRMWARE;
-    action->action = NAVHD_ACTION_STOP;
-    for (unsigned a = 0; a < 4u; ++a) action->scores[a] = __builtin_nanf("");
+    stop_action(action, &ranges->header);
     if (app->model_blob == NULL) {
         action->reason = NAVHD_ACTION_REASON_MALFORMED;
         return NAVHD_ERR_BAD_MODEL;
@@ -162,6 +171,47 @@ static void on_chunk(navhd_app_t *app, const navhd_model_chunk_t *c)
     send_hello(app);
 }
 
+/* The fail-safe STOP. From the host's seat (host drive mode) an Action frame also says why: no
+ * model chose it (model_version 0, no scores). On board, the Actions already say it. */
+static void fail_safe_stop(navhd_app_t *app, uint8_t reason)
+{
+    drive(app, NAVHD_ACTION_STOP);
+    if (app->drive != NAVHD_DRIVE_MODE_HOST) return;
+    navhd_stamp_t now;
+    stamp_now(&now);
+    stop_action(&app->tx.action, &now);
+    app->tx.action.reason = reason;
+    send(app, NAVHD_MSG_ACTION);
+}
+
+static void on_host_action(navhd_app_t *app, const navhd_action_t *a)
+{
+    if (app->drive != NAVHD_DRIVE_MODE_HOST) {
+        app->refused++; /* on-board mode: the model drives, host Actions are not obeyed */
+        return;
+    }
+    /* A host cannot speak for the firmware: such an Action is as malformed as a bad action. */
+    if (a->action >= NAVHD_ACTION_NUM_ACTIONS || a->source == NAVHD_ACTION_SOURCE_FIRMWARE) {
+        app->refused++;
+        fail_safe_stop(app, NAVHD_ACTION_REASON_MALFORMED);
+        return;
+    }
+    app->last_inference_ms = hal_millis(); /* fresh: the watchdog counts from here */
+    drive(app, a->action);
+}
+
+static void on_drive_mode(navhd_app_t *app, uint8_t mode)
+{
+    if (mode > NAVHD_DRIVE_MODE_HOST) {
+        app->refused++;
+    } else if (mode != app->drive) {
+        app->drive = mode;
+        drive(app, NAVHD_ACTION_STOP); /* a hand-over starts from standstill */
+    }
+    app->tx.drive_mode.mode = app->drive; /* the answer: the mode now running */
+    send(app, NAVHD_MSG_DRIVE_MODE);
+}
+
 static void on_frame(navhd_app_t *app)
 {
     if (app->have_rx_seq) app->seq_gaps += (uint8_t)(app->dec.seq - app->last_rx_seq - 1u);
@@ -169,12 +219,18 @@ static void on_frame(navhd_app_t *app)
     app->last_rx_seq = app->dec.seq;
     switch (app->dec.type) {
     case NAVHD_MSG_RANGE_ARRAY:
+        if (app->drive == NAVHD_DRIVE_MODE_HOST) {
+            app->refused++; /* the host decides: nothing for the model to answer */
+            break;
+        }
         app->host_driven = 1;
         act_on(app, &app->rx.range_array);
         break;
+    case NAVHD_MSG_ACTION: on_host_action(app, &app->rx.action); break;
+    case NAVHD_MSG_DRIVE_MODE: on_drive_mode(app, app->rx.drive_mode.mode); break;
     case NAVHD_MSG_MODEL_CHUNK: on_chunk(app, &app->rx.model_chunk); break;
     case NAVHD_MSG_HELLO: send_hello(app); break;
-    default: app->refused++; break; /* Action/Telemetry are ours to send, not to receive */
+    default: app->refused++; break; /* Telemetry is ours to send, not to receive */
     }
 }
 
@@ -214,15 +270,15 @@ static void sample_sonars(navhd_app_t *app)
                        : mm == NAVHD_RANGE_INVALID ? __builtin_nanf("")
                                                    : (float)mm / 1000.0f;
     }
-    navhd_range_array_t ranges = *r;
     send(app, NAVHD_MSG_RANGE_ARRAY);
-    act_on(app, &ranges);
+    /* In host drive mode the frame is for the host's policy. Else decide reads the frame before
+     * act_on overwrites tx with the Action. */
+    if (app->drive != NAVHD_DRIVE_MODE_HOST) act_on(app, r);
 }
 
 navhd_status_t navhd_app_init(navhd_app_t *app, const uint8_t *blob, size_t len)
 {
-    memset(app, 0, sizeof *app);
-    navhd_frame_decoder_init(&app->dec);
+    memset(app, 0, sizeof *app); /* zeroes the frame decoder too: its init (frame.h) */
     navhd_status_t st = navhd_model_parse(&app->model, blob, len);
     app->model_blob = st == NAVHD_OK ? blob : NULL;
     (void)hal_motors(0, 0);
@@ -246,10 +302,11 @@ void navhd_app_poll(navhd_app_t *app)
         sample_sonars(app);
         now = hal_millis();
     }
+    /* The fail-safe: no mode can skip it. On board, no valid inference; from the host, no
+     * Action within NAVHD_DRIVE_MODE_HOST_TIMEOUT_MS (the same 500 ms). */
     if (app->motors_on && now - app->last_inference_ms > NAVHD_WATCHDOG_MS) {
-        (void)hal_motors(0, 0);
-        app->motors_on = 0;
         app->watchdog_trips++;
+        fail_safe_stop(app, NAVHD_ACTION_REASON_STALE);
     }
     if (now - app->last_telemetry_ms >= NAVHD_TELEMETRY_PERIOD_MS) {
         app->last_telemetry_ms = now;

@@ -10,10 +10,13 @@ void navhd_frame_decoder_init(navhd_frame_decoder_t *dec)
     memset(dec, 0, sizeof *dec);
 }
 
+/* The wire is little-endian, like every target (msgs.c refuses to build otherwise), so the
+ * length and CRC fields are copied as they are: one load or store each on the M4. */
 static uint32_t get_u32(const uint8_t *p)
 {
-    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) |
-           ((uint32_t)p[3] << 24);
+    uint32_t v;
+    __builtin_memcpy(&v, p, sizeof v); /* -ffreestanding: the builtin, one load */
+    return v;
 }
 
 static navhd_status_t parse(navhd_frame_decoder_t *dec, navhd_msg_t *msg)
@@ -26,7 +29,8 @@ static navhd_status_t parse(navhd_frame_decoder_t *dec, navhd_msg_t *msg)
     const uint8_t *raw = dec->buf;
     size_t body = raw_len - NAVHD_FRAME_TRAILER;
     if (navhd_crc32_update(0, raw, body) != get_u32(raw + body)) return NAVHD_ERR_BAD_CRC;
-    size_t len = (size_t)raw[2] | ((size_t)raw[3] << 8);
+    uint16_t len;
+    __builtin_memcpy(&len, raw + 2, sizeof len);
     if (len > NAVHD_MSG_MAX_PAYLOAD) return NAVHD_ERR_BAD_LENGTH;
     if (len > body - NAVHD_FRAME_HEADER) return NAVHD_ERR_TRUNCATED;
     if (len < body - NAVHD_FRAME_HEADER) return NAVHD_ERR_BAD_LENGTH;
@@ -71,11 +75,11 @@ navhd_status_t navhd_frame_encode(uint8_t type, uint8_t seq, const navhd_msg_t *
     if (st != NAVHD_OK) return st;
     raw[0] = type;
     raw[1] = seq;
-    raw[2] = (uint8_t)len;
-    raw[3] = (uint8_t)(len >> 8);
+    uint16_t len16 = (uint16_t)len; /* <= NAVHD_MSG_MAX_PAYLOAD */
+    __builtin_memcpy(raw + 2, &len16, sizeof len16);
     size_t body = NAVHD_FRAME_HEADER + len;
     uint32_t crc = navhd_crc32_update(0, raw, body);
-    for (unsigned i = 0; i < 4u; ++i) raw[body + i] = (uint8_t)(crc >> (8u * i));
+    __builtin_memcpy(raw + body, &crc, sizeof crc);
     size_t enc = 0;
     if (cap < 1u) return NAVHD_ERR_NO_SPACE;
     st = navhd_cobs_encode(raw, body + NAVHD_FRAME_TRAILER, out, cap - 1u, &enc);

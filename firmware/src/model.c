@@ -38,7 +38,7 @@ navhd_status_t navhd_model_parse(navhd_model_t *model, const uint8_t *blob, size
         h->fine_shift > NAVHD_MAX_FINE_SHIFT || navhd_blob_size(n, d, k) != len)
         return NAVHD_ERR_BAD_MODEL;
     uint32_t crc;
-    memcpy(&crc, blob + len - 4u, 4);
+    __builtin_memcpy(&crc, blob + len - 4u, 4); /* one load: blob and len are 4-aligned */
     if (navhd_crc32_update(0, blob, len - 4u) != crc) return NAVHD_ERR_BAD_MODEL;
     const uint16_t *max_range = (const uint16_t *)(const void *)(blob + NAVHD_BLOB_HEADER);
     for (uint16_t j = 0; j < d; ++j) {

@@ -66,6 +66,10 @@ static const field_t fields_model_chunk[] = {
     {offsetof(navhd_model_chunk_t, data), 1, 192, offsetof(navhd_model_chunk_t, data_count)},
 };
 _Static_assert(offsetof(navhd_model_chunk_t, data) < NO_COUNT, "ModelChunk: field offsets must fit uint8");
+static const field_t fields_drive_mode[] = {
+    {offsetof(navhd_drive_mode_t, mode), 1, 1, NO_COUNT},
+};
+_Static_assert(offsetof(navhd_drive_mode_t, mode) < NO_COUNT, "DriveMode: field offsets must fit uint8");
 
 static const schema_t *schema(uint8_t type)
 {
@@ -75,6 +79,7 @@ static const schema_t *schema(uint8_t type)
         {fields_action, 6, NAVHD_ACTION_MIN_SIZE},
         {fields_telemetry, 10, NAVHD_TELEMETRY_MIN_SIZE},
         {fields_model_chunk, 5, NAVHD_MODEL_CHUNK_MIN_SIZE},
+        {fields_drive_mode, 1, NAVHD_DRIVE_MODE_MIN_SIZE},
     };
     if (type == 0 || type > sizeof schemas / sizeof schemas[0]) return NULL;
     return &schemas[type - 1];
@@ -196,5 +201,19 @@ navhd_status_t navhd_model_chunk_decode(navhd_model_chunk_t *msg, const uint8_t 
     navhd_msg_t tmp;
     navhd_status_t st = navhd_msg_decode(NAVHD_MSG_MODEL_CHUNK, &tmp, buf, len);
     *msg = tmp.model_chunk;
+    return st;
+}
+
+navhd_status_t navhd_drive_mode_encode(const navhd_drive_mode_t *msg, uint8_t *buf, size_t cap,
+                                  size_t *out_len)
+{
+    return navhd_msg_encode(NAVHD_MSG_DRIVE_MODE, (const navhd_msg_t *)(const void *)msg, buf, cap,
+                            out_len);
+}
+navhd_status_t navhd_drive_mode_decode(navhd_drive_mode_t *msg, const uint8_t *buf, size_t len)
+{
+    navhd_msg_t tmp;
+    navhd_status_t st = navhd_msg_decode(NAVHD_MSG_DRIVE_MODE, &tmp, buf, len);
+    *msg = tmp.drive_mode;
     return st;
 }

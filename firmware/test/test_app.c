@@ -1,5 +1,5 @@
 /* Application loop tests on the host board: host-driven inference, fail-safes, watchdog,
- * telemetry, model update with atomic swap and rollback, sonar mode. */
+ * telemetry, model update with atomic swap and rollback, sonar mode, the drive modes. */
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -298,6 +298,183 @@ static void test_hello_answered(void **state)
     assert_int_equal(last_hello_version(), app.model.version);
 }
 
+/* --- drive modes: the on-board model (default) or host Actions ------------------------------ */
+
+static void set_drive_mode(uint8_t mode, uint8_t seq)
+{
+    navhd_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.drive_mode.mode = mode;
+    send_msg(NAVHD_MSG_DRIVE_MODE, seq, &m);
+}
+
+static navhd_msg_t host_action(uint8_t action, uint8_t source)
+{
+    navhd_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.action.header.sec = 40;
+    m.action.action = action;
+    m.action.source = source;
+    m.action.reason = NAVHD_ACTION_REASON_GREEDY;
+    return m;
+}
+
+/* Switch to host mode and check the answer (the mode now running) and the standstill. */
+static void enter_host_mode(void)
+{
+    set_drive_mode(NAVHD_DRIVE_MODE_HOST, 0);
+    navhd_app_poll(&app);
+    frame_t f[4];
+    assert_int_equal(take_frames(f, 4), 1);
+    assert_int_equal(f[0].type, NAVHD_MSG_DRIVE_MODE);
+    assert_int_equal(f[0].msg.drive_mode.mode, NAVHD_DRIVE_MODE_HOST);
+    assert_int_equal(host_board.left, 0);
+    assert_int_equal(host_board.right, 0);
+}
+
+static void test_onboard_mode_ignores_host_actions(void **state)
+{
+    (void)state;
+    navhd_msg_t m = host_action(NAVHD_ACTION_FORWARD, NAVHD_ACTION_SOURCE_POLICY);
+    send_msg(NAVHD_MSG_ACTION, 0, &m);
+    navhd_app_poll(&app);
+    frame_t f[4];
+    assert_int_equal(take_frames(f, 4), 0);
+    assert_int_equal(host_board.left, 0);
+    assert_int_equal(host_board.right, 0);
+    assert_int_equal(app.refused, 1);
+    m = ranges(3.0f); /* and the model still answers frames */
+    send_msg(NAVHD_MSG_RANGE_ARRAY, 1, &m);
+    navhd_app_poll(&app);
+    assert_int_equal(take_frames(f, 4), 1);
+    assert_int_equal(f[0].msg.action.source, NAVHD_ACTION_SOURCE_FIRMWARE);
+    assert_int_equal(f[0].msg.action.reason, NAVHD_ACTION_REASON_GREEDY);
+}
+
+static void test_host_mode_obeys_fresh_actions_only(void **state)
+{
+    (void)state;
+    enter_host_mode();
+    navhd_msg_t m = host_action(NAVHD_ACTION_FORWARD_LEFT, NAVHD_ACTION_SOURCE_TELEOP);
+    send_msg(NAVHD_MSG_ACTION, 1, &m);
+    navhd_app_poll(&app);
+    frame_t f[4];
+    assert_int_equal(take_frames(f, 4), 0); /* obeyed silently: the host knows what it sent */
+    assert_int_equal(host_board.left, NAVHD_MOTOR_SPEED / 2);
+    assert_int_equal(host_board.right, NAVHD_MOTOR_SPEED);
+    host_board.now_ms = 300;
+    m = host_action(NAVHD_ACTION_FORWARD, NAVHD_ACTION_SOURCE_POLICY);
+    send_msg(NAVHD_MSG_ACTION, 2, &m);
+    navhd_app_poll(&app);
+    host_board.now_ms = 800; /* 500 ms after the last one: still fresh */
+    navhd_app_poll(&app);
+    assert_int_equal(host_board.left, NAVHD_MOTOR_SPEED);
+    assert_int_equal(take_frames(f, 4), 0);
+    host_board.now_ms = 801; /* the host fell silent */
+    navhd_app_poll(&app);
+    assert_int_equal(host_board.left, 0);
+    assert_int_equal(host_board.right, 0);
+    assert_int_equal(take_frames(f, 4), 1);
+    assert_int_equal(f[0].type, NAVHD_MSG_ACTION);
+    const navhd_action_t *a = &f[0].msg.action;
+    assert_int_equal(a->action, NAVHD_ACTION_STOP);
+    assert_int_equal(a->reason, NAVHD_ACTION_REASON_STALE);
+    assert_int_equal(a->source, NAVHD_ACTION_SOURCE_FIRMWARE);
+    assert_int_equal(a->model_version, 0);
+    assert_true(isnan(a->scores[0]));
+    assert_int_equal(a->header.sec, 0); /* the firmware's uptime: 801 ms */
+    assert_int_equal(a->header.nanosec, 801000000u);
+    host_board.now_ms = 1000;
+    navhd_app_poll(&app);
+    assert_int_equal(take_frames(f, 4), 1); /* one STOP per silence; then the telemetry */
+    assert_int_equal(f[0].type, NAVHD_MSG_TELEMETRY);
+    assert_int_equal(f[0].msg.telemetry.watchdog_trips, 1);
+    assert_int_equal(f[0].msg.telemetry.frames_dropped, 0);
+    /* a host STOP is obeyed and leaves nothing for the watchdog */
+    m = host_action(NAVHD_ACTION_FORWARD, NAVHD_ACTION_SOURCE_POLICY);
+    send_msg(NAVHD_MSG_ACTION, 3, &m);
+    m = host_action(NAVHD_ACTION_STOP, NAVHD_ACTION_SOURCE_POLICY);
+    send_msg(NAVHD_MSG_ACTION, 4, &m);
+    navhd_app_poll(&app);
+    assert_int_equal(host_board.left, 0);
+    host_board.now_ms = 1600;
+    navhd_app_poll(&app);
+    assert_int_equal(app.watchdog_trips, 1);
+}
+
+static void test_host_mode_malformed_action_stops(void **state)
+{
+    (void)state;
+    enter_host_mode();
+    const navhd_msg_t bad[] = {
+        host_action(NAVHD_ACTION_NUM_ACTIONS, NAVHD_ACTION_SOURCE_POLICY), /* no such action */
+        host_action(NAVHD_ACTION_FORWARD, NAVHD_ACTION_SOURCE_FIRMWARE),   /* not the host's */
+    };
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; ++i) {
+        navhd_msg_t m = host_action(NAVHD_ACTION_FORWARD, NAVHD_ACTION_SOURCE_POLICY);
+        send_msg(NAVHD_MSG_ACTION, (uint8_t)(2 * i + 1), &m);
+        send_msg(NAVHD_MSG_ACTION, (uint8_t)(2 * i + 2), &bad[i]);
+        navhd_app_poll(&app);
+        assert_int_equal(host_board.left, 0);
+        assert_int_equal(host_board.right, 0);
+        frame_t f[4];
+        assert_int_equal(take_frames(f, 4), 1);
+        assert_int_equal(f[0].msg.action.action, NAVHD_ACTION_STOP);
+        assert_int_equal(f[0].msg.action.reason, NAVHD_ACTION_REASON_MALFORMED);
+        assert_int_equal(f[0].msg.action.source, NAVHD_ACTION_SOURCE_FIRMWARE);
+        assert_int_equal(app.refused, i + 1);
+    }
+    /* a corrupt Action frame is no Action at all: counted, and the watchdog still stops */
+    navhd_msg_t m = host_action(NAVHD_ACTION_FORWARD, NAVHD_ACTION_SOURCE_POLICY);
+    send_msg(NAVHD_MSG_ACTION, 5, &m);
+    navhd_app_poll(&app);
+    uint8_t corrupt[] = {0x03, 0x03, 0x06, 0x01, 0x00};
+    host_board_send(corrupt, sizeof corrupt);
+    navhd_app_poll(&app);
+    assert_int_equal(host_board.left, NAVHD_MOTOR_SPEED);
+    host_board.now_ms = 501;
+    navhd_app_poll(&app);
+    assert_int_equal(host_board.left, 0);
+    frame_t f[4];
+    assert_int_equal(take_frames(f, 4), 1);
+    assert_int_equal(f[0].msg.action.reason, NAVHD_ACTION_REASON_STALE);
+}
+
+static void test_drive_mode_switches_and_refusals(void **state)
+{
+    (void)state;
+    host_board.sensors = 1;
+    enter_host_mode();
+    host_board.now_ms = 200; /* the sonars are still sampled and sent; the model does not act */
+    navhd_app_poll(&app);
+    frame_t f[4];
+    assert_int_equal(take_frames(f, 4), 1);
+    assert_int_equal(f[0].type, NAVHD_MSG_RANGE_ARRAY);
+    navhd_msg_t m = ranges(3.0f); /* nor does it answer host frames */
+    send_msg(NAVHD_MSG_RANGE_ARRAY, 1, &m);
+    navhd_app_poll(&app);
+    assert_int_equal(take_frames(f, 4), 0);
+    assert_int_equal(app.refused, 1);
+    set_drive_mode(7, 2); /* no such mode: refused, the answer names the mode kept */
+    navhd_app_poll(&app);
+    assert_int_equal(take_frames(f, 4), 1);
+    assert_int_equal(f[0].msg.drive_mode.mode, NAVHD_DRIVE_MODE_HOST);
+    assert_int_equal(app.refused, 2);
+    m = host_action(NAVHD_ACTION_FORWARD, NAVHD_ACTION_SOURCE_POLICY);
+    send_msg(NAVHD_MSG_ACTION, 3, &m);
+    set_drive_mode(NAVHD_DRIVE_MODE_ONBOARD, 4); /* back to the model, from standstill */
+    navhd_app_poll(&app);
+    assert_int_equal(host_board.left, 0);
+    assert_int_equal(take_frames(f, 4), 1);
+    assert_int_equal(f[0].msg.drive_mode.mode, NAVHD_DRIVE_MODE_ONBOARD);
+    host_board.now_ms = 400;
+    navhd_app_poll(&app);
+    assert_int_equal(take_frames(f, 4), 2);
+    assert_int_equal(f[0].type, NAVHD_MSG_RANGE_ARRAY);
+    assert_int_equal(f[1].type, NAVHD_MSG_ACTION);
+    assert_int_equal(f[1].msg.action.reason, NAVHD_ACTION_REASON_GREEDY);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -308,6 +485,10 @@ int main(void)
         cmocka_unit_test_setup(test_oversize_update_refused, setup),
         cmocka_unit_test_setup(test_sonar_mode, setup),
         cmocka_unit_test_setup(test_hello_answered, setup),
+        cmocka_unit_test_setup(test_onboard_mode_ignores_host_actions, setup),
+        cmocka_unit_test_setup(test_host_mode_obeys_fresh_actions_only, setup),
+        cmocka_unit_test_setup(test_host_mode_malformed_action_stops, setup),
+        cmocka_unit_test_setup(test_drive_mode_switches_and_refusals, setup),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -44,7 +44,8 @@ typedef struct {
     const uint8_t *model_blob; /**< the blob it points into (flash or a RAM slot) */
     navhd_update_t update;
     uint8_t tx_seq;
-    uint8_t host_driven;
+    uint8_t host_driven; /**< sensor frames come from the host (the sonars are not polled) */
+    uint8_t drive;       /**< NAVHD_DRIVE_MODE_*: who drives the motors (ONBOARD at boot) */
     uint8_t motors_on;
     uint8_t have_rx_seq;
     uint8_t last_rx_seq;

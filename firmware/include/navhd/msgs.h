@@ -24,6 +24,7 @@ typedef enum {
     NAVHD_MSG_ACTION = 3,
     NAVHD_MSG_TELEMETRY = 4,
     NAVHD_MSG_MODEL_CHUNK = 5,
+    NAVHD_MSG_DRIVE_MODE = 6,
 } navhd_msg_type_t;
 
 /** Largest payload of any carried message, bytes. */
@@ -147,6 +148,24 @@ navhd_status_t navhd_model_chunk_encode(const navhd_model_chunk_t *msg, uint8_t 
 navhd_status_t navhd_model_chunk_decode(navhd_model_chunk_t *msg, const uint8_t *buf,
                                       size_t len);
 
+/* ---- DriveMode (type 6) ---- */
+#define NAVHD_DRIVE_MODE_ONBOARD 0u
+#define NAVHD_DRIVE_MODE_HOST 1u
+#define NAVHD_DRIVE_MODE_HOST_TIMEOUT_MS 500u
+#define NAVHD_DRIVE_MODE_MIN_SIZE 1u
+#define NAVHD_DRIVE_MODE_MAX_SIZE 1u
+typedef struct {
+    uint8_t mode;
+} navhd_drive_mode_t;
+
+/** Encode into buf[0..cap); *out_len = bytes written. NAVHD_ERR_BAD_LENGTH when a
+ *  count exceeds its bound, NAVHD_ERR_NO_SPACE when cap is too small. */
+navhd_status_t navhd_drive_mode_encode(const navhd_drive_mode_t *msg, uint8_t *buf,
+                                      size_t cap, size_t *out_len);
+/** Decode exactly len bytes; NAVHD_ERR_BAD_LENGTH unless len matches the counts. */
+navhd_status_t navhd_drive_mode_decode(navhd_drive_mode_t *msg, const uint8_t *buf,
+                                      size_t len);
+
 /** Any carried message, tagged by navhd_msg_type_t. */
 typedef union {
     navhd_hello_t hello;
@@ -154,6 +173,7 @@ typedef union {
     navhd_action_t action;
     navhd_telemetry_t telemetry;
     navhd_model_chunk_t model_chunk;
+    navhd_drive_mode_t drive_mode;
 } navhd_msg_t;
 
 /** Decode a payload of the given type; NAVHD_ERR_UNKNOWN_TYPE for a type not above. */

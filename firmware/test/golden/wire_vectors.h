@@ -112,6 +112,12 @@ static const uint8_t golden_frame_model_chunk_full[219] = {
     0x93, 0xB8, 0xDD, 0x02, 0x27, 0x4C, 0x71, 0x96, 0xBB, 0xE0, 0x05, 0x2A, 0x4F, 0x74, 0x99, 0xBE,
     0xE3, 0x08, 0x2D, 0x52, 0x77, 0x9C, 0x05, 0x25, 0x07, 0x01, 0x00,
 };
+static const uint8_t golden_frame_drive_mode_onboard[11] = {
+    0x04, 0x06, 0x09, 0x01, 0x01, 0x01, 0x04, 0x27, 0xA8, 0x35, 0x00,
+};
+static const uint8_t golden_frame_drive_mode_host[11] = {
+    0x04, 0x06, 0x0A, 0x01, 0x06, 0x01, 0x78, 0xB8, 0x1A, 0x50, 0x00,
+};
 
 static const golden_wire_t golden_wire[] = {
     {"hello_default", 1, 0, golden_frame_hello_default, sizeof golden_frame_hello_default,
@@ -134,6 +140,10 @@ static const golden_wire_t golden_wire[] = {
      {.model_chunk = {.model_version = 1u, .total_size = 0u, .offset = 0u, .crc32 = 0u, .data_count = 0}}},
     {"model_chunk_full", 5, 8, golden_frame_model_chunk_full, sizeof golden_frame_model_chunk_full,
      {.model_chunk = {.model_version = 9u, .total_size = 6000u, .offset = 192u, .crc32 = 3735928559u, .data_count = 192, .data = {1u, 38u, 75u, 112u, 149u, 186u, 223u, 4u, 41u, 78u, 115u, 152u, 189u, 226u, 7u, 44u, 81u, 118u, 155u, 192u, 229u, 10u, 47u, 84u, 121u, 158u, 195u, 232u, 13u, 50u, 87u, 124u, 161u, 198u, 235u, 16u, 53u, 90u, 127u, 164u, 201u, 238u, 19u, 56u, 93u, 130u, 167u, 204u, 241u, 22u, 59u, 96u, 133u, 170u, 207u, 244u, 25u, 62u, 99u, 136u, 173u, 210u, 247u, 28u, 65u, 102u, 139u, 176u, 213u, 250u, 31u, 68u, 105u, 142u, 179u, 216u, 253u, 34u, 71u, 108u, 145u, 182u, 219u, 0u, 37u, 74u, 111u, 148u, 185u, 222u, 3u, 40u, 77u, 114u, 151u, 188u, 225u, 6u, 43u, 80u, 117u, 154u, 191u, 228u, 9u, 46u, 83u, 120u, 157u, 194u, 231u, 12u, 49u, 86u, 123u, 160u, 197u, 234u, 15u, 52u, 89u, 126u, 163u, 200u, 237u, 18u, 55u, 92u, 129u, 166u, 203u, 240u, 21u, 58u, 95u, 132u, 169u, 206u, 243u, 24u, 61u, 98u, 135u, 172u, 209u, 246u, 27u, 64u, 101u, 138u, 175u, 212u, 249u, 30u, 67u, 104u, 141u, 178u, 215u, 252u, 33u, 70u, 107u, 144u, 181u, 218u, 255u, 36u, 73u, 110u, 147u, 184u, 221u, 2u, 39u, 76u, 113u, 150u, 187u, 224u, 5u, 42u, 79u, 116u, 153u, 190u, 227u, 8u, 45u, 82u, 119u, 156u}}}},
+    {"drive_mode_onboard", 6, 9, golden_frame_drive_mode_onboard, sizeof golden_frame_drive_mode_onboard,
+     {.drive_mode = {.mode = 0u}}},
+    {"drive_mode_host", 6, 10, golden_frame_drive_mode_host, sizeof golden_frame_drive_mode_host,
+     {.drive_mode = {.mode = 1u}}},
 };
 
 static const uint8_t golden_bad_bad_crc[55] = {

@@ -303,7 +303,37 @@ class ModelChunk:
         return msg
 
 
-WireMessage: TypeAlias = Hello | RangeArray | Action | Telemetry | ModelChunk
+@dataclass
+class DriveMode:
+    """navhd_msgs/DriveMode as the serial link carries it (type 6)."""
+
+    TYPE_ID: ClassVar[int] = 6
+    MIN_SIZE: ClassVar[int] = 1
+    MAX_SIZE: ClassVar[int] = 1
+    ONBOARD: ClassVar[int] = 0
+    HOST: ClassVar[int] = 1
+    HOST_TIMEOUT_MS: ClassVar[int] = 500
+
+    mode: int = 0
+
+    def encode(self) -> bytes:
+        parts: list[bytes] = []
+        parts.append(_pack("<B", self.mode))
+        return b"".join(parts)
+
+    @classmethod
+    def decode(cls, buf: bytes) -> DriveMode:
+        buf = bytes(buf)
+        off = 0
+        msg = cls()
+        (msg.mode,) = _unpack("<B", buf, off)
+        off += 1
+        if off != len(buf):
+            raise WireError(Status.BAD_LENGTH, "payload longer than its fields")
+        return msg
+
+
+WireMessage: TypeAlias = Hello | RangeArray | Action | Telemetry | ModelChunk | DriveMode
 """Any message the serial link carries."""
 
 MESSAGES: dict[int, type[WireMessage]] = {
@@ -312,4 +342,5 @@ MESSAGES: dict[int, type[WireMessage]] = {
     3: Action,
     4: Telemetry,
     5: ModelChunk,
+    6: DriveMode,
 }

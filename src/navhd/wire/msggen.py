@@ -33,6 +33,7 @@ WIRE_MESSAGES: dict[str, int] = {
     "Action": 3,
     "Telemetry": 4,
     "ModelChunk": 5,
+    "DriveMode": 6,  # new type, old frames unchanged: no protocol bump (old firmware refuses it)
 }
 
 # .msg type -> (C type, struct format char, size in bytes)

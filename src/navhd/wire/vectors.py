@@ -17,6 +17,7 @@ from navhd.wire.framing import cobs_encode, encode_frame
 from navhd.wire.messages import (
     MAX_PAYLOAD,
     Action,
+    DriveMode,
     Hello,
     ModelChunk,
     RangeArray,
@@ -31,7 +32,7 @@ WIRE_VECTORS_H = REPO / "firmware" / "test" / "golden" / "wire_vectors.h"
 
 _SNAKE = {
     "Hello": "hello", "RangeArray": "range_array", "Action": "action",
-    "Telemetry": "telemetry", "ModelChunk": "model_chunk",
+    "Telemetry": "telemetry", "ModelChunk": "model_chunk", "DriveMode": "drive_mode",
 }
 # float32 whose four bytes are all non-zero: long COBS runs (0xFF code blocks)
 _NONZERO = struct.unpack("<f", bytes([0x19, 0x04, 0x9E, 0x3F]))[0]
@@ -57,6 +58,8 @@ def valid_vectors() -> list[tuple[str, int, WireMessage]]:
         ("model_chunk_empty", 7, ModelChunk(1, 0, 0, 0, [])),
         ("model_chunk_full", 8, ModelChunk(9, 6000, 192, 0xDEADBEEF,
                                            [(i * 37 + 1) % 256 for i in range(192)])),
+        ("drive_mode_onboard", 9, DriveMode()),
+        ("drive_mode_host", 10, DriveMode(DriveMode.HOST)),
     ]
 
 
