@@ -25,7 +25,7 @@ test: setup
 	@bash scripts/test.sh
 
 demo: setup
-	$(PY) -m navhd_bringup demo
+	$(PY) -m navhd_bringup demo --viz
 
 bench: setup
 	@bash scripts/bench.sh

@@ -27,6 +27,7 @@ setup(
             "teleop_node = navhd.nodes.teleop_node:main",
             "demonstrator_node = navhd.nodes.demonstrator_node:main",
             "recorder_node = navhd.nodes.recorder_node:main",
+            "viz_node = navhd.nodes.viz_node:main",
         ],
     },
 )

@@ -289,10 +289,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NODE.PARAM=VALUE",
         help="override a node's parameter",
     )
+    parser.add_argument(
+        "--viz",
+        action="store_true",
+        help="also start viz_node, the live view for Foxglove (ws://127.0.0.1:VIZ_PORT)",
+    )
+    parser.add_argument("--viz-port", type=int, default=None, help="its port (default 8765)")
+
+
+def viz_extra(enabled: bool, port: int | None, overrides: dict[str, dict]) -> tuple:
+    """The viz_node spec to add (and its port in `overrides`), printing where to open it."""
+    from navhd_bringup.scenarios import VIZ, VIZ_PORT, viz_url
+
+    if not enabled:
+        return ()
+    port = VIZ_PORT if port is None else port
+    overrides.setdefault(VIZ.name, {})["port"] = port
+    print(f"live view: open Foxglove, Open connection > Foxglove WebSocket > {viz_url(port)} "
+          "(layout: bringup/foxglove/navhd.json)", flush=True)
+    return (VIZ,)
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    runner = Runner(args.scenario, args.namespace, parse_overrides(args.overrides),
+    overrides = parse_overrides(args.overrides)
+    extra = viz_extra(args.viz, args.viz_port, overrides)
+    runner = Runner(args.scenario, args.namespace, overrides, extra=extra,
                     insecure=args.insecure)
     return runner.run(args.duration)
 

@@ -24,6 +24,13 @@ BRIDGE = NodeSpec("navhd", "bridge_node", "bridge_node")
 RECORDER = NodeSpec("navhd", "recorder_node", "recorder_node")
 DEMONSTRATOR = NodeSpec("navhd", "demonstrator_node", "demonstrator_node")
 TELEOP = NodeSpec("navhd", "teleop_node", "teleop_node")
+# the live view (Foxglove WebSocket): added by --viz; optional, a busy port stops only the view
+VIZ = NodeSpec("navhd", "viz_node", "viz_node", required=False)
+VIZ_PORT = 8765
+
+
+def viz_url(port: int = VIZ_PORT) -> str:
+    return f"ws://127.0.0.1:{port}"
 
 SCENARIOS: dict[str, tuple[NodeSpec, ...]] = {
     "sim": (SIM,),  # drive it yourself: teleop_node, or your own policy

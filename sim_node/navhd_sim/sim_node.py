@@ -6,6 +6,10 @@ Publishes:
   sensor_layout (navhd_msgs/SensorLayout, latched)
   odom (nav_msgs/Odometry)                           pose in the arena frame, body velocities
   transition (navhd_msgs/Transition, reliable deep)  (s, a, r, s', terminated, truncated) per step
+  /tf, /tf_static (tf2_msgs/TFMessage)              odom -> base_link per frame; base_link ->
+                                                     each sensor, latched (if publish_tf)
+  markers/world, markers/chasers (MarkerArray)       arena, pillars, footprint (latched, at each
+                                                     reset); chasers per frame (if publish_markers)
 Subscribes:
   action (navhd_msgs/Action), cmd_vel (geometry_msgs/Twist): whichever came last drives the next
   step; none for `action_timeout` s of sim time and the robot stops, as the firmware's watchdog
@@ -27,6 +31,7 @@ from sensor_msgs.msg import Range
 
 from navhd.layout import load_layout
 from navhd.ros import interface as ri
+from navhd.ros import scene as rs
 from navhd.ros.params import Param, declare
 from navhd_msgs.msg import Action, RangeArray, SensorLayout, Transition
 from navhd_sim.env import MicrobotEnv
@@ -42,6 +47,8 @@ PARAMS = (
     Param("max_episodes", 0, "stop stepping after this many episodes (0 = never)", low=0),
     Param("base_frame", "base_link", "frame of the robot", required=True),
     Param("odom_frame", "odom", "frame of the arena (its corner is the origin)", required=True),
+    Param("publish_tf", True, "publish /tf (odom -> base_link) and /tf_static (the sensors)"),
+    Param("publish_markers", True, "publish markers/world and markers/chasers"),
 )
 
 
@@ -87,6 +94,7 @@ class SimNode(Node):
             ri.layout_to_msg(self.layout, self.get_clock().now().to_msg(), self.base_frame)
         )
         self.create_subscription(Action, ri.ACTION, self.on_action, ri.COMMAND_QOS)
+        self._init_scene(p["publish_tf"], p["publish_markers"])
         self.create_subscription(Twist, ri.CMD_VEL, self.on_cmd_vel, ri.COMMAND_QOS)
 
         self.publish_frame()
@@ -95,6 +103,36 @@ class SimNode(Node):
             f"profile {p['profile']}, {len(self.layout)} sensors, {1 / self.dt:.1f} Hz sim rate "
             f"x{p['time_scale']}, seed {p['seed']}"
         )
+
+    def _init_scene(self, publish_tf: bool, publish_markers: bool) -> None:
+        """TF and markers: the one-off messages now, per-step ones reused (a few us a step)."""
+        self.tf_pub = self.world_pub = self.chaser_pub = None
+        if publish_tf:
+            self.tf_pub = self.create_publisher(rs.TFMessage, rs.TF, rs.TF_QOS)
+            self.odom_tf = rs.TFMessage(transforms=[
+                rs.transform(self.odom_frame, self.base_frame, 0.0, 0.0, 0.0, None)])
+            static = self.create_publisher(rs.TFMessage, rs.TF_STATIC, rs.TF_STATIC_QOS)
+            static.publish(rs.sensor_transforms(self.layout, self.base_frame,
+                                                self.get_clock().now().to_msg()))
+        if publish_markers:
+            self.world_pub = self.create_publisher(rs.MarkerArray, rs.WORLD_MARKERS,
+                                                   ri.LATCHED_QOS)
+            self.chaser_pub = self.create_publisher(rs.MarkerArray, rs.CHASER_MARKERS,
+                                                    ri.STATUS_QOS)
+            cfg = self.env.config
+            self.chaser_markers = rs.ChaserMarkers(cfg.num_chasers, cfg.chaser_radius,
+                                                   self.odom_frame)
+            self.publish_world()
+
+    def publish_world(self) -> None:
+        """markers/world for the episode that just began (pillars move at every reset)."""
+        if self.world_pub is None:
+            return
+        cfg = self.env.config
+        self.world_pub.publish(rs.world_markers(
+            (cfg.arena_width, cfg.arena_height), cfg.walls, self.env.obstacles.tolist(),
+            (cfg.robot_length, cfg.robot_width), self.odom_frame, self.base_frame,
+            self.get_clock().now().to_msg()))
 
     # --- commands ---------------------------------------------------------------------------
     def on_action(self, msg: Action) -> None:
@@ -149,6 +187,7 @@ class SimNode(Node):
             )
             self.episode += 1
             self.obs, _ = self.env.reset()
+            self.publish_world()
         self.publish_frame()
 
     def publish_frame(self) -> None:
@@ -161,6 +200,17 @@ class SimNode(Node):
             msg.header.stamp, msg.range = stamp, float(r)
             pub.publish(msg)
         self.odom_pub.publish(self.odometry(stamp))
+        x, y, theta = self.env.pose
+        if self.tf_pub is not None:
+            t = self.odom_tf.transforms[0]
+            t.header.stamp = stamp
+            t.transform.translation.x, t.transform.translation.y = x, y
+            t.transform.rotation.z = math.sin(theta / 2)
+            t.transform.rotation.w = math.cos(theta / 2)
+            self.tf_pub.publish(self.odom_tf)
+        if self.chaser_pub is not None and self.chaser_markers.msg.markers:
+            self.chaser_pub.publish(self.chaser_markers.update(
+                self.env.chaser_positions.tolist(), self.env.chaser_modes.tolist(), stamp))
 
     def odometry(self, stamp) -> Odometry:
         x, y, theta = self.env.pose

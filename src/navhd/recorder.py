@@ -18,6 +18,7 @@
 """
 from __future__ import annotations
 
+import re
 import threading
 import time
 import zlib
@@ -70,6 +71,7 @@ class McapStorage:
         self._writer.start(profile="ros2", library=f"navhd, mcap-{version('mcap')}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[int, int] = {}
+        self.ros_distro = "jazzy"  # set by the writer before close()
 
     def add_msgtype(self, connection: Connection) -> None:
         fmt = connection.msgdef.format
@@ -93,7 +95,8 @@ class McapStorage:
 
     def close(self, version: int, metadata: str) -> None:
         del version  # the metadata text carries it
-        self._writer.add_metadata("rosbag2", {"serialized_metadata": metadata})
+        self._writer.add_metadata("rosbag2", {
+            "serialized_metadata": name_distro(metadata, self.ros_distro)})
         self._writer.finish()
         self._file.close()
 
@@ -108,6 +111,7 @@ class Sqlite3Storage(Sqlite3Writer):
         super().__init__(path, compression)
         self.conn.execute(f"CREATE TABLE {SQLITE_CRC_TABLE}("
                           "message_id INTEGER PRIMARY KEY, crc32 INTEGER NOT NULL)")
+        self.ros_distro = "jazzy"  # set by the writer before close()
 
     def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
         super().write(connection, timestamp, data)
@@ -117,9 +121,28 @@ class Sqlite3Storage(Sqlite3Writer):
     def flush(self) -> None:
         self.conn.commit()
 
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, name_distro(metadata, self.ros_distro))
+
 
 class _Writer(Writer):
+    """rosbags' writer, with the metadata naming the ROS distro of the definitions, not
+    'rosbags' (tools show it as the bag's distro)."""
+
     STORAGE_PLUGINS = {StoragePlugin.MCAP: McapStorage, StoragePlugin.SQLITE3: Sqlite3Storage}
+    ros_distro = "jazzy"
+
+    def close(self) -> None:
+        if isinstance(self.storage, McapStorage | Sqlite3Storage):  # its copy of the metadata
+            self.storage.ros_distro = self.ros_distro
+        super().close()
+        self.metapath.write_text(name_distro(self.metapath.read_text(), self.ros_distro))
+
+
+def name_distro(metadata: str, distro: str) -> str:
+    """rosbag2 metadata YAML with `ros_distro: distro` where rosbags wrote its own name."""
+    return re.sub(r"^(\s*)ros_distro: rosbags$", rf"\g<1>ros_distro: {distro}", metadata,
+                  flags=re.MULTILINE)
 
 
 class RecorderError(RuntimeError):
@@ -178,6 +201,7 @@ class BagRecorder:
         self.flush_interval = flush_interval
         self.counts: dict[str, int] = {}
         self._writer = _Writer(self.path, version=9, storage_plugin=STORAGES[storage])
+        self._writer.ros_distro = distro
         self._connections: dict[str, Connection] = {}
         self._lock = threading.Lock()  # writes come from executor threads, close from a signal
         self._open = False

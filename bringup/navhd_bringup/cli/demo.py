@@ -33,7 +33,9 @@ TRAIN_COMMAND = [
     "--out",
     "models/navhd_dqn",
 ]
-RECORDED = ["range_array", "action", "odom", "transition", "sensor_layout", "cmd_vel"]
+# what the tools show the robot with: TF, per-sensor Range and the markers, beside our own topics
+RECORDED = ["range_array", "range/*", "action", "odom", "transition", "sensor_layout", "cmd_vel",
+            "/tf", "/tf_static", "markers/*"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     parser.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     parser.add_argument("--namespace", default="/microbot")
+    parser.add_argument("--viz", action="store_true",
+                        help="serve the live view for Foxglove while it runs (make demo does)")
+    parser.add_argument("--viz-port", type=int, default=None, help="its port (default 8765)")
 
 
 def ensure_model(model: Path) -> Path:
@@ -61,7 +66,7 @@ def ensure_model(model: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from navhd_bringup.runner import Runner
+    from navhd_bringup.runner import Runner, viz_extra
     from navhd_bringup.scenarios import RECORDER
 
     model = ensure_model(args.model)
@@ -79,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
         f"navhd demo: {args.duration:.0f} s of sim_node + policy_node ({model}) at "
         f"x{args.time_scale} sim speed, recording {bag}"
     )
-    runner = Runner("sim_policy", args.namespace, overrides, extra=(RECORDER,))
+    extra = (RECORDER, *viz_extra(args.viz, args.viz_port, overrides))
+    runner = Runner("sim_policy", args.namespace, overrides, extra=extra)
     status = runner.run(args.duration)
     if status != 0:
         print("navhd demo: a node failed (see its [name] lines above)", file=sys.stderr)
