@@ -178,7 +178,7 @@ def _write_config(out: Path, cfg: dict[str, Any]) -> None:
 
 
 def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int:
-    from tqdm import tqdm
+    from navhd.progress import progress as progress_bar
 
     seed = cfg["seed"]
     _seed_everything(seed + 7919 * cfg["resumes"])
@@ -214,8 +214,8 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
                          keep_until_episode=trainer.episodes if ckpt is not None else None)
     tb = _tb_writer(out, purge_step=trainer.episodes if ckpt is not None else None)
     t0 = time.perf_counter()
-    bar = tqdm(total=cfg["episodes"], initial=trainer.episodes, disable=not progress,
-               unit="ep", dynamic_ncols=True)
+    bar = progress_bar(cfg["episodes"], initial=trainer.episodes, enabled=progress, unit="ep",
+                       desc="train")
     recent: list[float] = []
     history = getattr(model, "history", 1)
 
@@ -302,11 +302,10 @@ def parser_default_episodes() -> int:
 
 
 def _train_imitation(cfg: dict[str, Any], out: Path, progress: bool) -> int:
-    from tqdm import tqdm
-
     from navhd.learn.files import load_imitation
     from navhd.learn.offline import new_imitation_model
     from navhd.learn.rollouts import collect_demonstrations
+    from navhd.progress import progress as progress_bar
 
     seed = cfg["seed"]
     _seed_everything(seed)
@@ -337,7 +336,7 @@ def _train_imitation(cfg: dict[str, Any], out: Path, progress: bool) -> int:
     metrics = MetricsCSV(out / "metrics.csv", IMITATION_COLUMNS)
     tb = _tb_writer(out)
     t0 = time.perf_counter()
-    bar = tqdm(total=trainer_cfg.max_epochs, disable=not progress, unit="epoch")
+    bar = progress_bar(trainer_cfg.max_epochs, enabled=progress, unit="epoch", desc="train")
 
     def on_epoch(row: dict[str, float]) -> None:
         metrics.append({**row, "wall_s": round(time.perf_counter() - t0, 3)})
