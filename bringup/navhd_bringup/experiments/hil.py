@@ -468,3 +468,40 @@ def firmware_episodes(checkpoint: Path, profile: str, episodes: int,
     firmware_checkpoint(checkpoint)  # refuse before booting anything
     with FirmwareLoop() as hil:
         return hil.run(Path(checkpoint), profile, episodes, seed).episodes
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m navhd_bringup.experiments.hil --model M --episodes N --seed S --profile P...`:
+    one QEMU boot, then per profile one JSON line of the firmware's figures beside the paired
+    float episodes' (distance_float_mean, distances_float, collisions_float)."""
+    import argparse
+    import json
+
+    import torch
+
+    parser = argparse.ArgumentParser(prog="python -m navhd_bringup.experiments.hil")
+    parser.add_argument("--model", type=Path, required=True)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--profile", action="append", default=None,
+                        help="simulator profile (repeatable; default nominal and field)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)  # as `navhd eval`: the float side is timed alike
+    with FirmwareLoop() as hil:
+        for profile in args.profile or ["nominal", "field"]:
+            result = hil.run(args.model, profile, args.episodes, args.seed)
+            t0 = time.perf_counter()
+            paired = float_episodes(args.model, profile, args.episodes, args.seed)
+            line = result.summary()
+            line.update({
+                "distance_float_mean": float(np.mean([s.distance for s in paired])),
+                "distances_float": [round(s.distance, 3) for s in paired],
+                "collisions_float": int(sum(s.collision for s in paired)),
+                "float_run_s": time.perf_counter() - t0,
+            })
+            print(json.dumps(line), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
