@@ -17,7 +17,7 @@ from navhd.layout import SensorLayout
 
 from .env import MicrobotEnv
 from .profiles import SimConfig
-from .render import draw_trajectory
+from .render import draw_trajectory, what_was_hit
 
 
 def make_policy(name: str, env) -> Callable[[np.ndarray], int]:
@@ -90,9 +90,12 @@ def render_episode(
         title = (f"{env.config.name}, seed {seed}: {summary['steps']} steps, "
                  f"{summary['distance_m']:.2f} m, return {total:.0f}")  # fmt: skip
         chaser_path = np.stack(chasers) if env.config.num_chasers else None
+        hit = (what_was_hit(info["pose"], env.config, env.obstacles, env.chaser_positions)
+               if info["collision"] else None)
+        summary["hit"] = hit
         summary["png"] = str(
             draw_trajectory(np.array(poses), env.layout, env.config, out_png, chaser_path,
-                            env.obstacles, info["ranges_m"], title)
+                            env.obstacles, info["ranges_m"], title, hit=hit)
         )  # fmt: skip
     env.close()
     return summary

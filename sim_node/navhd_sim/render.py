@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -82,6 +83,36 @@ def _footprint(x: float, y: float, th: float, length: float, width: float) -> li
                                                                  (hx, -hy))]  # fmt: skip
 
 
+def what_was_hit(pose: Sequence[float], config: SimConfig, obstacles: np.ndarray | None = None,
+                 chasers: np.ndarray | None = None) -> str:
+    """The nearest thing to the robot's footprint at `pose`: what a collision there hit.
+
+    'wall (left|right|bottom|top)', 'pillar k' or 'chaser k' (indices as in `obstacles` [K, 3]
+    and `chasers` [C, 2] or [C, 3]; chasers have `config.chaser_radius`).
+    """
+    x, y, th = (float(v) for v in pose)
+    corners = np.array(_footprint(x, y, th, config.robot_length, config.robot_width))
+    gaps = {"wall (left)": corners[:, 0].min(), "wall (bottom)": corners[:, 1].min(),
+            "wall (right)": config.arena_width - corners[:, 0].max(),
+            "wall (top)": config.arena_height - corners[:, 1].max()}
+    if not config.walls:
+        gaps = {k.replace("wall", "edge"): v for k, v in gaps.items()}
+    c, s = math.cos(th), math.sin(th)
+    hx, hy = config.robot_length / 2, config.robot_width / 2
+
+    def gap_to(cx: float, cy: float, r: float) -> float:
+        # the circle's centre in the robot's frame, then its distance to the rectangle
+        dx, dy = c * (cx - x) + s * (cy - y), -s * (cx - x) + c * (cy - y)
+        return math.hypot(max(abs(dx) - hx, 0.0), max(abs(dy) - hy, 0.0)) - r
+
+    for k, (cx, cy, r) in enumerate(np.asarray(obstacles if obstacles is not None
+                                                else np.zeros((0, 3)))):
+        gaps[f"pillar {k}"] = gap_to(cx, cy, r)
+    for k, row in enumerate(np.asarray(chasers if chasers is not None else np.zeros((0, 2)))):
+        gaps[f"chaser {k}"] = gap_to(row[0], row[1], config.chaser_radius)
+    return min(gaps, key=lambda k: gaps[k])
+
+
 def draw_trajectory(
     poses: Sequence[Sequence[float]] | np.ndarray,
     layout: SensorLayout,
@@ -91,8 +122,10 @@ def draw_trajectory(
     obstacles: np.ndarray | None = None,
     ranges_m: np.ndarray | None = None,
     title: str | None = None,
+    hit: str | None = None,
 ) -> Path:
-    """Top-down PNG of a run: the robot's path, its footprint and sensor cones at the end.
+    """Top-down PNG of a run: walls, pillars, the robot's and every chaser's path, the
+    footprint and sensor cones at the end, and the collision (if `hit`) marked with what was hit.
 
     Args:
         poses: [T, 3] (x, y, theta) in the arena frame (corner at the origin), m and rad.
@@ -101,27 +134,71 @@ def draw_trajectory(
         chasers: [T, C, 2] chaser paths (or [C, 2] final positions), optional.
         obstacles: [K, 3] pillars (x, y, r), optional.
         ranges_m: [d] the last frame's REP 117 readings: cones drawn to them (else to 0.5 m).
+        hit: the episode ended in a collision with this (`what_was_hit`): marked at the end.
     """
+    return draw_episodes([Episode(poses, chasers, obstacles, ranges_m, hit, title)], layout,
+                         config, out_png)
+
+
+@dataclass
+class Episode:
+    """What `draw_episodes` draws of one episode (the arguments of `draw_trajectory`)."""
+
+    poses: Sequence[Sequence[float]] | np.ndarray
+    chasers: np.ndarray | None = None
+    obstacles: np.ndarray | None = None
+    ranges_m: np.ndarray | None = None
+    hit: str | None = None
+    title: str | None = None
+
+
+def draw_episodes(episodes: Sequence[Episode], layout: SensorLayout, config: SimConfig,
+                  out_png: str | Path, title: str | None = None, columns: int = 3) -> Path:
+    """One panel per episode (a row of up to `columns`), like `draw_trajectory`'s."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    if not episodes:
+        raise ValueError("no episode to draw")
+    cols = min(columns, len(episodes))
+    rows = math.ceil(len(episodes) / cols)
+    aspect = config.arena_height / config.arena_width
+    fig, axes = plt.subplots(rows, cols, figsize=(6 * cols, (6 * aspect + 0.3) * rows),
+                             squeeze=False)
+    for ax, episode in zip(axes.flat, episodes, strict=False):
+        _draw_episode(ax, episode, layout, config)
+    for ax in list(axes.flat)[len(episodes):]:
+        ax.axis("off")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100 if len(episodes) == 1 else 70, bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
+def _draw_episode(ax, episode: Episode, layout: SensorLayout, config: SimConfig) -> None:
     from matplotlib.patches import Circle, Polygon, Rectangle, Wedge
 
-    p = np.asarray(poses, dtype=np.float64)
+    p = np.asarray(episode.poses, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
         raise ValueError(f"poses must be [T, 3] with T >= 1, got shape {p.shape}")
     if not np.isfinite(p).all():
         raise ValueError("poses must be finite")
-    fig, ax = plt.subplots(figsize=(6, 6 * config.arena_height / config.arena_width + 0.3))
+    chasers, obstacles, ranges_m = episode.chasers, episode.obstacles, episode.ranges_m
     ax.add_patch(
         Rectangle(
             (0, 0), config.arena_width, config.arena_height, fill=False,
             lw=3 if config.walls else 1, ls="-" if config.walls else "--", color="0.2",
+            label="walls" if config.walls else "arena edge (open)",
         )
     )  # fmt: skip
-    for x, y, r in np.asarray(obstacles if obstacles is not None else np.zeros((0, 3))):
-        ax.add_patch(Circle((x, y), r, color="0.5"))
+    for k, (x, y, r) in enumerate(np.asarray(obstacles if obstacles is not None
+                                             else np.zeros((0, 3)))):
+        ax.add_patch(Circle((x, y), r, color="0.5", label="pillars" if k == 0 else None))
     ax.plot(p[:, 0], p[:, 1], "-", color="tab:blue", lw=1.5, label="robot")
     ax.plot(p[0, 0], p[0, 1], "o", color="tab:blue", ms=6)
     if chasers is not None:
@@ -149,16 +226,16 @@ def draw_trajectory(
     ax.add_patch(
         Polygon(_footprint(x, y, th, config.robot_length, config.robot_width), color="tab:blue")
     )
+    if episode.hit:
+        ax.plot(p[-1, 0], p[-1, 1], "X", color="crimson", ms=14, mec="white", zorder=5,
+                label=f"collision: {episode.hit}")
+        ax.annotate(f"hit {episode.hit}", (p[-1, 0], p[-1, 1]), xytext=(8, 8),
+                    textcoords="offset points", color="crimson", fontsize=9, weight="bold")
     ax.set_xlim(-0.1, config.arena_width + 0.1)
     ax.set_ylim(-0.1, config.arena_height + 0.1)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.legend(loc="upper right", fontsize=7)
-    if title:
-        ax.set_title(title, fontsize=9)
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100, bbox_inches="tight")
-    plt.close(fig)
-    return out
+    if episode.title:
+        ax.set_title(episode.title, fontsize=9)

@@ -95,13 +95,11 @@ def run(args: argparse.Namespace) -> int:
 
 def report(bag: Path, out: Path, args: argparse.Namespace) -> int:
     from navhd_sim.profiles import get_profile
-    from navhd_sim.render import draw_trajectory
 
-    from navhd.layout import default_layout
     from navhd_bringup.run_summary import read_run
 
     config = get_profile(args.profile)
-    summary, trajectories = read_run(bag, args.namespace, dt=config.dt)
+    summary, _trajectories = read_run(bag, args.namespace, dt=config.dt)
     result = {
         "model": str(args.model),
         "profile": args.profile,
@@ -109,22 +107,10 @@ def report(bag: Path, out: Path, args: argparse.Namespace) -> int:
         "time_scale": args.time_scale,
         **summary.to_dict(),
     }
-    (out / "summary.json").write_text(json.dumps(result, indent=2))
     png = out / "trajectory.png"
-    longest = max(range(len(trajectories)), key=lambda i: len(trajectories[i]), default=None)
-    if longest is None:
-        raise SystemExit(f"navhd demo: {bag} holds no odometry; the sim never ran")
-    title = (
-        f"longest of {len(trajectories)} episodes ({len(trajectories[longest])} steps, "
-        f"{summary.episode_distances_m[longest]:.1f} m); {summary.collisions} collisions"
-    )
-    draw_trajectory(
-        trajectories[longest],
-        default_layout(config.robot_length, config.robot_width),
-        config,
-        png,
-        title=title,
-    )
+    shown = draw_run(bag, args.namespace, config, png, summary)
+    result["picture_episodes"] = shown
+    (out / "summary.json").write_text(json.dumps(result, indent=2))
     print(
         json.dumps(
             {
@@ -139,3 +125,35 @@ def report(bag: Path, out: Path, args: argparse.Namespace) -> int:
         "`ros2 bag info` / `ros2 bag play` on a ROS 2 install"
     )
     return 0
+
+
+MAX_PANELS = 6
+
+
+def draw_run(bag: Path, namespace: str, config, png: Path, summary) -> list[int]:
+    """trajectory.png: the longest episode and the ones that ended in a collision (at most
+    MAX_PANELS, in order), each with its walls, pillars, chaser paths and what was hit.
+    Returns the episode indices drawn."""
+    from navhd_sim.render import Episode, draw_episodes, what_was_hit
+
+    from navhd.layout import default_layout
+    from navhd_bringup.run_scene import read_episodes
+
+    episodes = read_episodes(bag, namespace)
+    if not episodes:
+        raise SystemExit(f"navhd demo: {bag} holds no odometry; the sim never ran")
+    longest = max(range(len(episodes)), key=lambda i: len(episodes[i].poses))
+    crashed = [i for i, e in enumerate(episodes) if e.ended == "collision"]
+    shown = sorted({longest, *crashed[: MAX_PANELS - 1]})
+    panels = []
+    for i in shown:
+        e = episodes[i]
+        last_chasers = e.chasers[-1] if e.chasers is not None else None
+        hit = (what_was_hit(e.poses[-1], config, e.obstacles, last_chasers)
+               if e.ended == "collision" else None)
+        panels.append(Episode(e.poses, e.chasers, e.obstacles, None, hit,
+                              f"episode {i}: {len(e.poses)} steps, {e.ended}"
+                              + (" (longest)" if i == longest else "")))
+    draw_episodes(panels, default_layout(config.robot_length, config.robot_width), config, png,
+                  title=f"{summary.episodes} episodes ended, {summary.collisions} collisions")
+    return shown
