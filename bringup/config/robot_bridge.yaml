@@ -1,12 +1,16 @@
-# The physical micro:bot. The firmware infers on board (it has no host->firmware Action command):
-# bridge_node mirrors its serial stream onto ROS and zenoh, and policy_node runs the same model on
-# the mirrored frames beside it, so the two decisions can be compared (Action.source tells them
-# apart) and the host's model can be updated and sent down as a blob (`navhd export`).
+# The physical micro:bot. bridge_node mirrors the firmware's serial stream onto ROS and zenoh, and
+# policy_node runs a model on the mirrored frames beside it. Who drives the motors is `drive`:
+#   onboard (default): the firmware's own NavHD model; policy_node only advises (Action.source
+#                      tells the two apart) and the host's model can be sent down (`navhd export`)
+#   host:              policy_node's Actions (or teleop_node's, started beside it) are forwarded
+#                      and obeyed, each for 500 ms; silence or a malformed one stops the motors
+#   navhd bringup robot_bridge --set bridge_node.drive=host
 /**/bridge_node:
   ros__parameters:
     port: /dev/ttyACM0        # or socket://127.0.0.1:PORT for the firmware under QEMU
     baud: 115200
     mode: mirror              # mirror: the robot's sonars | host_driven: frames from range_array
+    drive: onboard            # onboard: the firmware's model drives | host: Actions on `action`
     # The sonars (published latched, names range/<frame_id>, numbers the firmware's frames, which
     # carry layout_version 0). Without it policy_node refuses every mirrored frame as malformed.
     layout_file: bringup/config/microbot_layout.yaml

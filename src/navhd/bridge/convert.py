@@ -49,6 +49,18 @@ def action_to_ros(m: wire.Action, frame_id: str) -> ros.Action:
     return out
 
 
+def action_from_ros(m: ros.Action) -> wire.Action:
+    """A host Action for the firmware (host drive mode); the firmware judges its fields."""
+    return wire.Action(
+        header=from_time(m.header.stamp),
+        action=int(m.action),
+        scores=[float(s) for s in m.scores],
+        model_version=int(m.model_version),
+        source=int(m.source),
+        reason=int(m.reason),
+    )
+
+
 def telemetry_to_ros(m: wire.Telemetry, frame_id: str) -> ros.Telemetry:
     out = ros.Telemetry(
         uptime_ms=m.uptime_ms,

@@ -28,6 +28,7 @@ import serial
 from navhd.bridge.chunking import chunk_blob
 from navhd.wire import (
     Action,
+    DriveMode,
     Frame,
     FrameDecoder,
     FrameErrorReport,
@@ -41,7 +42,8 @@ from navhd.wire import (
 )
 
 # Frames the firmware sends; anything else from it (a ModelChunk) is counted and dropped.
-FIRMWARE_FRAMES = (Hello.TYPE_ID, RangeArray.TYPE_ID, Action.TYPE_ID, Telemetry.TYPE_ID)
+FIRMWARE_FRAMES = (Hello.TYPE_ID, RangeArray.TYPE_ID, Action.TYPE_ID, Telemetry.TYPE_ID,
+                   DriveMode.TYPE_ID)
 # Bits on the wire per byte, 8N1: start + 8 data + stop.
 BITS_PER_BYTE = 10
 
@@ -110,6 +112,7 @@ class LinkEvents:
     on_range_array: Callable[[RangeArray], None] = _noop
     on_action: Callable[[Action], None] = _noop
     on_telemetry: Callable[[Telemetry], None] = _noop
+    on_drive_mode: Callable[[DriveMode], None] = _noop  # the firmware's answer to a DriveMode
     on_error: Callable[[FrameErrorReport], None] = _noop  # every refused frame
 
 
@@ -354,6 +357,8 @@ class BridgeLink:
         elif isinstance(fields, Telemetry):
             fields.header = self.clock()
             self.events.on_telemetry(fields)
+        elif isinstance(fields, DriveMode):
+            self.events.on_drive_mode(fields)
         return None
 
     def _on_hello(self, hello: Hello) -> LinkDown | None:

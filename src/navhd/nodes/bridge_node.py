@@ -10,6 +10,11 @@ Firmware -> host (every frame also put on zenoh as CDR, keys in navhd.bridge.key
   ~/hello (navhd_msgs/Hello, latched)   the firmware's latest Hello
   sensor_layout (latched)               mode "mirror" with a layout_file: that layout
 Host -> firmware:
+  DriveMode frame at every link-up and firmware Hello: parameter `drive` ("onboard": the
+                                        firmware's model drives; "host": host Actions do)
+  action (navhd_msgs/Action, commands QoS)         drive "host": forwarded to the firmware (all
+                                                   but source FIRMWARE, which is the firmware's
+                                                   own); it obeys each for 500 ms
   model_update (navhd_msgs/ModelUpdate, latched)   FORMAT_FIXED_POINT blobs, sent as ModelChunks
                                                    when navhd.model_gate admits them
   range_array (navhd_msgs/RangeArray, sensor QoS)  mode "host_driven": forwarded to the firmware,
@@ -63,9 +68,18 @@ from navhd.model_gate import Update
 from navhd.ros import interface as ri
 from navhd.ros.params import Param, ParameterError, declare
 from navhd.security.signing import TrustStore
-from navhd_msgs.msg import Action, Hello, ModelUpdate, RangeArray, SensorLayout, Telemetry
+from navhd_msgs.msg import (
+    Action,
+    DriveMode,
+    Hello,
+    ModelUpdate,
+    RangeArray,
+    SensorLayout,
+    Telemetry,
+)
 
 MODES = ("mirror", "host_driven")
+DRIVES = {"onboard": DriveMode.ONBOARD, "host": DriveMode.HOST}
 STOP_PERIOD = 0.5  # s between fail-safe STOPs while the link is down
 BAD_INPUT_LOG_PERIOD = 5.0  # s between log lines about bad input from the network
 REFUSALS_LOG_PERIOD = 10.0  # s between summaries of what was counted and not logged meanwhile
@@ -88,6 +102,14 @@ PARAMS = (
         "'mirror': the firmware senses; 'host_driven': forward range_array to the firmware "
         "(hardware in the loop)",
         choices=MODES,
+    ),
+    Param(
+        "drive",
+        "onboard",
+        "who drives the motors: 'onboard' (the firmware's model) or 'host' (Actions on the "
+        "action topic: policy_node, teleop_node; each obeyed for 500 ms). Start-up only: "
+        "nothing on the network can change it",
+        choices=tuple(DRIVES),
     ),
     Param("robot", "", "robot name in the zenoh keys navhd/<robot>/...; '' = the namespace"),
     Param("base_frame", "base_link", "frame_id of the frames the bridge publishes"),
@@ -127,6 +149,8 @@ class BridgeNode(Node):
         super().__init__("bridge_node")
         p = declare(self, PARAMS)
         self.mode = p["mode"]
+        self.drive = p["drive"]
+        self.firmware_drive: int | None = None  # the mode the firmware last said it runs
         self.frame_id = p["base_frame"]
         self.layout = load_layout(p["layout_file"]) if p["layout_file"] else None
         expected = p["num_sensors"] or (len(self.layout) if self.layout else None)
@@ -160,6 +184,7 @@ class BridgeNode(Node):
                 on_range_array=self.on_fw_range_array,
                 on_action=self.on_fw_action,
                 on_telemetry=self.on_fw_telemetry,
+                on_drive_mode=self.on_fw_drive_mode,
             ),
             clock=lambda: cv.from_time(self.get_clock().now().to_msg()),
         )
@@ -170,6 +195,12 @@ class BridgeNode(Node):
             self.uploader, trust, p["allow_unsigned_models"], on_outcome=self.on_update_outcome
         )
         self._warn_about_updates(trust)
+        if self.drive == "host":
+            self.get_logger().warning(
+                f"drive: host: the motors follow the Actions any process on the DDS graph "
+                f"publishes on {self.resolve_topic_name(ri.ACTION)} (policy_node, teleop_node); "
+                f"the firmware stops them {DriveMode.HOST_TIMEOUT_MS} ms after the last one. "
+                f"Not over zenoh. Secure the graph (SROS2, docs/SECURITY.md) on a shared network")
         # its callbacks may come at once: link, uploader and gate exist
         self.zenoh, zenoh_text = self._make_zenoh(p)
         self.uploader.start()
@@ -177,7 +208,8 @@ class BridgeNode(Node):
         self.create_timer(p["telemetry_period"], self.on_report)
         self.create_timer(STOP_PERIOD / 2, self.on_failsafe)
         self.get_logger().info(
-            f"bridging {p['port']} ({self.mode}) as robot '{self.keys.robot}', zenoh "
+            f"bridging {p['port']} ({self.mode}, drive {self.drive}) as robot "
+            f"'{self.keys.robot}', zenoh "
             f"{zenoh_text}, expecting {expected or 'any number of'} sensors, model updates: "
             f"{self.updates.mode}"
         )
@@ -224,6 +256,8 @@ class BridgeNode(Node):
         self.create_subscription(
             ModelUpdate, ri.MODEL_UPDATE, self.on_model_update, ri.LATCHED_QOS
         )
+        if self.drive == "host":
+            self.create_subscription(Action, ri.ACTION, self.on_host_action, ri.COMMAND_QOS)
 
     def _make_zenoh(self, p: dict) -> tuple[ZenohMirror | None, str]:
         """The zenoh session (None when off) and how it was configured, in words."""
@@ -305,6 +339,8 @@ class BridgeNode(Node):
             )
         # after the uploader: an update that waited for this is decided against it
         self.updates.firmware_reports(hello.model_version)
+        self.firmware_drive = None
+        self._send_drive_mode()
 
     def on_link_down(self, down: LinkDown) -> None:
         if self.down_since is None:
@@ -317,6 +353,7 @@ class BridgeNode(Node):
         self.uploader.note_firmware_model(hello.model_version)
         if self.link.state is LinkState.UP:  # the handshake's Hello is reported by on_link_up
             self.updates.firmware_reports(hello.model_version)
+            self._send_drive_mode()  # a Hello may be a reboot, which is back on board
         msg = cv.hello_to_ros(hello)
         self.hello_pub.publish(msg)
         self._mirror(self.keys.hello, msg)
@@ -343,7 +380,13 @@ class BridgeNode(Node):
     def on_fw_action(self, action: wire.Action) -> None:
         with self._times_lock:
             self.action_times.append(time.monotonic())
-        self.uploader.note_firmware_model(action.model_version)
+        if self.drive == "host" and action.model_version == 0:
+            # The firmware's own fail-safe STOP (no model chose it); a STALE one is stamped with
+            # the firmware's uptime: give it the host's time of arrival.
+            if action.reason == Action.REASON_STALE:
+                action.header = cv.from_time(self.get_clock().now().to_msg())
+        else:
+            self.uploader.note_firmware_model(action.model_version)
         msg = cv.action_to_ros(action, self.frame_id)
         self.action_pub.publish(msg)
         self._mirror(self.keys.action, msg)
@@ -353,7 +396,30 @@ class BridgeNode(Node):
         self.telemetry_pub.publish(msg)
         self._mirror(self.keys.telemetry, msg)
 
+    def on_fw_drive_mode(self, answer: wire.DriveMode) -> None:
+        wanted = DRIVES[self.drive]
+        if answer.mode != wanted:
+            self.get_logger().error(
+                f"the firmware runs drive mode {answer.mode}, the bridge asked for {wanted} "
+                f"({self.drive})", throttle_duration_sec=BAD_INPUT_LOG_PERIOD)
+        elif self.firmware_drive != answer.mode:
+            self.get_logger().info(f"the firmware runs drive mode {self.drive}")
+        self.firmware_drive = answer.mode
+
     # --- host -> firmware -------------------------------------------------------------------
+    def _send_drive_mode(self) -> None:
+        self.link.send(wire.DriveMode(mode=DRIVES[self.drive]))
+
+    def on_host_action(self, msg: Action) -> None:
+        if msg.source == Action.SOURCE_FIRMWARE:
+            return  # the firmware's own (what this bridge publishes), or a fail-safe STOP
+        try:
+            self.link.send(cv.action_from_ros(msg))
+        except wire.WireError as exc:
+            self.get_logger().error(
+                f"cannot forward an action: {exc}", throttle_duration_sec=BAD_INPUT_LOG_PERIOD
+            )
+
     def on_host_frame(self, msg: RangeArray) -> None:
         try:
             self.link.send(cv.range_array_from_ros(msg))
