@@ -44,3 +44,15 @@ def test_human_render_mode_draws_through_pygame(monkeypatch):
     assert env._window is not None and env._window.get_size()[0] > 100
     env.close()
     assert env._window is None
+
+
+def test_what_was_hit_names_the_nearest_wall_pillar_or_chaser():
+    from navhd_sim.profiles import get_profile
+    from navhd_sim.render import what_was_hit
+
+    cfg = get_profile("nominal")
+    pillars = np.array([[1.0, 1.0, 0.1]])
+    assert what_was_hit((0.06, 1.5, 0.0), cfg, pillars) == "wall (left)"
+    assert what_was_hit((1.0, 1.16, 0.0), cfg, pillars) == "pillar 0"
+    chasers = np.array([[2.0, 2.0], [1.5, 0.5]])
+    assert what_was_hit((1.5, 0.33, 0.0), cfg, pillars, chasers) == "chaser 1"
