@@ -32,10 +32,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--profile", default="nominal")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--namespace", default="/microbot")
+    parser.add_argument("--viz", action=argparse.BooleanOptionalAction, default=None,
+                        help="serve the live view for Foxglove (default: on with teleop)")
+    parser.add_argument("--viz-port", type=int, default=None, help="its port (default 8765)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from navhd_bringup.runner import Runner, executable_path
+    from navhd_bringup.runner import Runner, executable_path, viz_extra
     from navhd_bringup.scenarios import RECORDER, TELEOP
 
     if args.out.exists():
@@ -51,9 +54,10 @@ def run(args: argparse.Namespace) -> int:
         },
         "recorder_node": {"topics": TOPICS, "output": str(args.out), "storage": args.storage},
     }
+    viz = viz_extra(teleop if args.viz is None else args.viz, args.viz_port, overrides)
     if teleop:
         # sim + recorder in the background; teleop_node owns this terminal until you press q.
-        runner = Runner("sim", args.namespace, overrides, extra=(RECORDER,))
+        runner = Runner("sim", args.namespace, overrides, extra=(RECORDER, *viz))
         runner.start()
         try:
             subprocess.run(
@@ -64,9 +68,8 @@ def run(args: argparse.Namespace) -> int:
             runner.stop()
         status = 0
     else:
-        status = Runner("sim_demonstrator", args.namespace, overrides, extra=(RECORDER,)).run(
-            args.duration
-        )
+        status = Runner("sim_demonstrator", args.namespace, overrides,
+                        extra=(RECORDER, *viz)).run(args.duration)
     print(
         f"navhd record: bag at {args.out} ({args.storage}); train with: navhd train --algo "
         f"imitation --model navhd --data {args.out} --out runs/imitation"
