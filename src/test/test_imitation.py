@@ -70,3 +70,24 @@ def test_npz_round_trip(tmp_path, demos: ImitationData) -> None:
     save_npz(tmp_path / "d.npz", demos)
     back = load_npz(tmp_path / "d.npz")
     assert np.array_equal(back.obs, demos.obs) and np.array_equal(back.actions, demos.actions)
+
+
+def test_block_split_holds_out_whole_stretches_of_time():
+    from navhd.learn.data import ImitationData
+
+    n = 1000
+    # obs[i] = i / n: the time index, in the normalized range
+    obs = (np.arange(n, dtype=np.float32) / n)[:, None].repeat(8, 1)
+    data = ImitationData(obs, np.zeros(n, dtype=np.int64))
+    train, test = data.split_blocks(0.2, blocks=10, seed=3)
+    assert (len(train), len(test)) == (800, 200)
+    t = np.sort(np.round(test.obs[:, 0] * n)).astype(int)
+    starts = t[np.r_[True, np.diff(t) != 1]]
+    assert set(starts) <= set(range(0, n, 100)) and len(starts) <= 2  # two whole blocks
+    assert set(train.obs[:, 0]).isdisjoint(set(test.obs[:, 0]))
+    again, _ = data.split_blocks(0.2, blocks=10, seed=3)
+    assert np.array_equal(again.obs, train.obs)  # seeded
+    other, _ = data.split_blocks(0.2, blocks=10, seed=4)
+    assert not np.array_equal(other.obs, train.obs)
+    with pytest.raises(ValueError, match="at least 2 blocks"):
+        data.split_blocks(0.2, blocks=1, seed=0)

@@ -78,6 +78,26 @@ class ImitationData:
             ImitationData(self.obs[test], self.actions[test]),
         )
 
+    def split_blocks(self, test_frac: float, blocks: int, seed: int
+                     ) -> tuple[ImitationData, ImitationData]:
+        """A seeded split by whole stretches of time: the pairs (in recording order) cut into
+        `blocks` contiguous blocks, round(blocks * test_frac) of them held out.
+
+        At 5 Hz neighbouring frames are near copies, so a random-frame split tests on frames
+        whose twins were trained on; held-out blocks test on moments never seen."""
+        if blocks < 2:
+            raise ValueError(f"a block split needs at least 2 blocks, got {blocks}")
+        bounds = np.linspace(0, len(self), blocks + 1).round().astype(int)
+        n_test = max(1, int(round(blocks * test_frac)))
+        held = np.random.default_rng(seed).permutation(blocks)[:n_test]
+        is_test = np.zeros(len(self), dtype=bool)
+        for b in held:
+            is_test[bounds[b]:bounds[b + 1]] = True
+        return (
+            ImitationData(self.obs[~is_test], self.actions[~is_test]),
+            ImitationData(self.obs[is_test], self.actions[is_test]),
+        )
+
     @staticmethod
     def concat(parts: Sequence[ImitationData]) -> ImitationData:
         return ImitationData(

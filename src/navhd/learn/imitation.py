@@ -27,6 +27,10 @@ class ImitationConfig:
     """Held-out test share: the paper's 8:2 split."""
     val_frac: float = 0.1
     """Share of the training part held out for early stopping (the test part is never seen)."""
+    split_blocks: int = 0
+    """0: test and validation pairs drawn at random (seeded); B > 0: the recording cut into B
+    contiguous blocks in time order and whole blocks held out (`ImitationData.split_blocks`:
+    the honest test for a time series, used by the Fig. 5a experiment)."""
     patience: int = 10
     """Stop after this many epochs without a lower validation loss."""
     max_epochs: int = 200
@@ -114,8 +118,12 @@ class ImitationTrainer:
         k = self.model.k
         data.check_actions(k)
         cfg = self.config
-        train, test = data.split(cfg.test_frac, self.seed)
-        fit_part, val = train.split(cfg.val_frac, self.seed + 1)
+        if cfg.split_blocks:
+            train, test = data.split_blocks(cfg.test_frac, cfg.split_blocks, self.seed)
+            fit_part, val = train.split_blocks(cfg.val_frac, cfg.split_blocks, self.seed + 1)
+        else:
+            train, test = data.split(cfg.test_frac, self.seed)
+            fit_part, val = train.split(cfg.val_frac, self.seed + 1)
         if len(fit_part) == 0 or len(val) == 0 or len(test) == 0:
             raise ValueError(f"{len(data)} pairs are too few to split train/val/test")
         self.model.train()
