@@ -6,13 +6,14 @@ PY := $(VENV)/bin/python
 export PATH := $(VENV)/bin:$(PATH)
 export AMENT_PREFIX_PATH := $(VENV)
 
-.PHONY: setup test test-python test-firmware demo bench firmware fuzz lock lint clean help
+.PHONY: setup test test-python test-firmware demo bench firmware flash fuzz lock lint clean help
 
 help:
 	@echo "make demo      the main job: train or load a NavHD policy, run sim + policy nodes, record a bag"
 	@echo "make test      the whole test suite (pytest + firmware host tests through ctest)"
 	@echo "make bench     benchmarks; results in bench/results/"
 	@echo "make firmware  build the nrf52833 and mps2-an386 firmware images"
+	@echo "make flash     build navhd_fw.hex and put it on a micro:bit v2 (MODEL=path/to/model.pt)"
 	@echo "make fuzz      fuzz the firmware's frame decoder (FUZZ_SECONDS=60)"
 	@echo "make setup     create .venv and build navhd_msgs (the others call it)"
 	@echo "make lock      re-resolve requirements/requirements.in into requirements.lock"
@@ -32,6 +33,11 @@ bench: setup
 
 firmware: setup
 	@bash scripts/firmware.sh build
+
+# MODEL: a checkpoint to export and link instead of the shipped firmware/models blob.
+MODEL ?=
+flash: setup
+	@MODEL="$(MODEL)" bash scripts/flash.sh
 
 FUZZ_SECONDS ?= 60
 fuzz: setup
