@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from navhd_bringup.cli import main
 from navhd_bringup.experiments import schema
-from navhd_bringup.experiments.report import build_report
+from navhd_bringup.experiments.report import build_report, stale_files
 
 SEEDS = [0, 1, 2, 3, 4]
 # final evaluation reward level per model; NavHD clearly above, ReactHD close to DNN
@@ -41,10 +41,11 @@ def _curves(exp: str, models: list[str], episodes: dict[str, int], rng,
     return rows
 
 
-def _runs(exp: str, runs: list[str], stage: str, status: str = "done") -> list[dict]:
+def _runs(exp: str, runs: list[str], stage: str, status: str = "done",
+          out: str = "results") -> list[dict]:
     return [{"experiment": exp, "run": run, "stage": stage, "status": status,
              "wall_s": 100.0 + 10 * i,
-             "command": f"/opt/venv/bin/python -m navhd_bringup train --out results/{exp}/{run}"}
+             "command": f"/opt/venv/bin/python -m navhd_bringup train --out {out}/{exp}/{run}"}
             for i, run in enumerate(runs)]
 
 
@@ -80,13 +81,14 @@ def make_results(root: Path) -> Path:
                     "collision": int(d < 6.5), "length": int(d * 30)})
     _write(res / "fig4b" / schema.EPISODES, schema.EPISODES_COLUMNS, episodes)
     _write(res / "fig4b" / schema.RUNS, schema.RUNS_COLUMNS,
-           _runs("fig4b", ["navhd-s0", "dnn-s0"], "test-field"))
+           _runs("fig4b", ["navhd-s0", "dnn-s0"], "test-field", out="/elsewhere"))
 
     # fig4c: dnn-qual stopped at 500 episodes, ldc at 1000: a partial grid
     _write(res / "fig4c" / schema.CURVES, schema.CURVES_COLUMNS,
            _curves("fig4c", ["dnn-qual", "ldc"], {"dnn-qual": 500}, rng))
     _write(res / "fig4c" / schema.RUNS, schema.RUNS_COLUMNS,
-           _runs("fig4c", ["dnn-qual-s0", "ldc-s0"], "dqn", status="running"))
+           _runs("fig4c", ["dnn-qual-s0", "ldc-s0"], "dqn", status="running",
+                 out=str(res.resolve())))
 
     _write(res / "fig5b" / schema.CURVES, schema.CURVES_COLUMNS,
            _curves("fig5b", ["navhd"], {}, rng) + _curves("fig5b", ["navhd"], {}, rng, 108))
@@ -187,7 +189,7 @@ def test_fig4b_uses_seeds_as_the_unit_and_lists_episodes(report):
     # the firmware barely differs from the float model it was quantized from
     assert float(fw[4]) > 0.05
     assert "Partial" not in sec  # every run stage in its runs.csv is done
-    assert "python -m navhd_bringup train" in sec
+    assert "/elsewhere" not in sec and "One run of each stage" not in sec
 
 
 def test_partial_grid_is_compared_at_the_episode_every_run_reached(report):
@@ -198,6 +200,8 @@ def test_partial_grid_is_compared_at_the_episode_every_run_reached(report):
     assert "NavHD's runs are fig4a's" in sec
     assert _row(sec, "navhd (from fig4a)")[4] == "(reference)"
     assert _row(sec, "dnn-qual")[6] == "500"
+    assert "`python -m navhd_bringup train --out results/fig4c/dnn-qual-s0`" in sec
+    assert "2 running" in sec
     assert "NavHD does not beat LDC here because of a made-up reason." in sec
 
 
@@ -287,3 +291,28 @@ def test_titles_come_from_the_spec_when_there_is_one(tmp_path):
     text = build_report(tmp_path / "none", tmp_path / "R.md", specs=tmp_path)[
         tmp_path / "R.md"].decode()
     assert "## fig4a: My curves" in text and "(#fig4a-my-curves)" in text
+
+
+def test_a_plot_no_longer_made_is_stale_and_removed(tmp_path, capsys):
+    res = make_results(tmp_path)
+    out = tmp_path / "RESULTS.md"
+    args = ["report", "--results", str(res), "--out", str(out), "--specs", str(tmp_path)]
+    assert main(args) == 0
+    (res / "fig5b" / schema.CURVES).unlink()
+    capsys.readouterr()
+    assert main(args + ["--check"]) == 1
+    assert "fig5b-curves.png" in capsys.readouterr().err
+    assert main(args) == 0
+    assert not (tmp_path / "results" / "fig5b-curves.png").exists()
+    assert (tmp_path / "results" / "fig5a-imitation.png").exists()
+    assert main(args + ["--check"]) == 0
+
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_the_committed_results_md_is_what_navhd_report_writes():
+    out = REPO / "docs" / "RESULTS.md"
+    files = build_report(REPO / "results", out)
+    stale = stale_files(files, out)
+    assert not stale, f"stale: {[str(p.relative_to(REPO)) for p in stale]}; run `navhd report`"

@@ -71,7 +71,8 @@ def test_degenerate_samples_give_nan_not_errors():
     assert one.mean == 2.0 and math.isnan(one.lo) and math.isnan(one.hi)
     assert math.isnan(stats.welch_p([1.0], [2.0, 3.0]))
     assert math.isnan(stats.welch_p([1.0, 1.0], [1.0, 1.0]))
-    assert math.isnan(stats.mann_whitney_p([1.0, 1.0], [1.0]))
+    assert math.isnan(stats.mann_whitney_p([1.0, 1.0], [1.0, 1.0]))
+    assert math.isnan(stats.mann_whitney_p([1.0], [2.0, 3.0]))
 
 
 def test_bad_input_is_refused_clearly():

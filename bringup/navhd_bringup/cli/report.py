@@ -39,12 +39,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"navhd report: {exc}", file=sys.stderr)
         return 2
     if args.check:
-        stale = stale_files(files)
+        stale = stale_files(files, args.out)
         for path in stale:
             print(f"navhd report: stale: {path}", file=sys.stderr)
         if stale:
             print("navhd report: run `navhd report` and commit the result", file=sys.stderr)
         return 1 if stale else 0
-    write_report(files)
+    write_report(files, args.out)
     print(f"navhd report: wrote {args.out} and {len(files) - 1} plot(s)")
     return 0

@@ -51,7 +51,7 @@ FINISHED = {"done"}
 skipped); any other makes the section "partial"."""
 
 
-def _runs_lines(exp: str, rows: list[Row]) -> list[str]:
+def _runs_lines(results: Path, rows: list[Row]) -> list[str]:
     total = sum(finite(r["wall_s"] for r in rows))
     status: dict[str, int] = defaultdict(int)
     for r in rows:
@@ -61,9 +61,10 @@ def _runs_lines(exp: str, rows: list[Row]) -> list[str]:
         by_stage[r["stage"]] += sum(finite([r["wall_s"]]))
     stages = ", ".join(f"{s} {duration(t)}" for s, t in sorted(by_stage.items()))
     counts = ", ".join(f"{n} {s}" for s, n in sorted(status.items()))
-    out = [f"Wall time: {duration(total)} summed over its {len(rows)} run stages ({stages}); "
+    noun = "run stage" if len(rows) == 1 else "run stages"
+    out = [f"Wall time: {duration(total)} summed over its {len(rows)} {noun} ({stages}); "
            f"parallel runs overlap, so the elapsed time was shorter. Run stages: {counts}."]
-    example = _example_commands(rows)
+    example = _example_commands(results, rows)
     if example:
         out.append("")
         out.append("One run of each stage, as runs.csv records it:")
@@ -72,14 +73,16 @@ def _runs_lines(exp: str, rows: list[Row]) -> list[str]:
     return out + [""]
 
 
-def _example_commands(rows: list[Row]) -> list[tuple[str, str]]:
-    """The first run's command of each stage (the interpreter as plain `python`); a command
-    holding an absolute path is left out, since it would make the report machine-specific."""
+def _example_commands(results: Path, rows: list[Row]) -> list[tuple[str, str]]:
+    """The first run's command of each stage, the results folder given by its name and the
+    interpreter as plain `python`; a command still holding an absolute path is left out, since
+    it would make the report machine-specific."""
     out = []
+    absolute = f"{results.resolve()}/"
     for stage in sorted({r["stage"] for r in rows}):
         first = sorted((r for r in rows if r["stage"] == stage), key=lambda r: r["run"])[0]
         parts = []
-        for part in first["command"].split(" && "):
+        for part in first["command"].replace(absolute, f"{results.name}/").split(" && "):
             try:
                 words = shlex.split(part)
             except ValueError:
@@ -140,7 +143,7 @@ def _section(rep: Sink, exp: str, notes_dir: Path) -> tuple[list[str], str]:
         if schema.FIRMWARE in filled:
             out += firmware_section(filled[schema.FIRMWARE])
         if runs:
-            out += _runs_lines(exp, runs)
+            out += _runs_lines(rep.results, runs)
     notes = notes_dir / f"{exp}.md"
     if notes.is_file():
         out += ["### Discussion", "", notes.read_text().strip(), ""]
@@ -188,15 +191,15 @@ def build_report(results: Path, out: Path, specs: Path = SPECS_DIR) -> dict[Path
 
     Raises ValueError on a CSV that does not follow the schema.
     """
-    plot_dir = out.parent / "results"
-    rep = Sink(results=results, specs=specs, plot_dir=plot_dir, files={})
+    plots = plot_dir(out)
+    rep = Sink(results=results, specs=specs, plot_dir=plots, files={})
     body: list[str] = []
     contents: list[str] = []
     for exp in experiments_in(results):
-        lines, state = _section(rep, exp, plot_dir / "notes")
+        lines, state = _section(rep, exp, plots / "notes")
         body += lines
         contents.append(f"- [{exp}](#{exp}-{_anchor(_spec_info(specs, exp)[1])}): {state}")
-    intro = plot_dir / "notes" / "intro.md"
+    intro = plots / "notes" / "intro.md"
     head = [HEADER]
     if intro.is_file():
         head += [intro.read_text().strip(), ""]
@@ -211,13 +214,31 @@ def _anchor(title: str) -> str:
     return keep.replace(" ", "-")
 
 
-def write_report(files: dict[Path, bytes]) -> None:
+def plot_dir(out: Path) -> Path:
+    """Where the report at `out` keeps its plots (and, in notes/, its hand-written parts)."""
+    return out.parent / "results"
+
+
+def orphan_plots(files: dict[Path, bytes], out: Path) -> list[Path]:
+    """PNGs in the plot folder that this report no longer makes (an experiment's data gone)."""
+    folder = plot_dir(out)
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.glob("*.png") if p not in files)
+
+
+def write_report(files: dict[Path, bytes], out: Path) -> None:
+    """Write every file and remove the plot folder's PNGs the report no longer makes."""
     for path, data in sorted(files.items()):
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(data)
+    for path in orphan_plots(files, out):
+        path.unlink()
 
 
-def stale_files(files: dict[Path, bytes]) -> list[Path]:
-    """The report's files that are missing on disk or differ from what would be written."""
-    return [p for p, data in sorted(files.items())
-            if not p.is_file() or p.read_bytes() != data]
+def stale_files(files: dict[Path, bytes], out: Path) -> list[Path]:
+    """The report's files that are missing on disk or differ from what would be written, and
+    PNGs that writing would remove."""
+    differ = [p for p, data in sorted(files.items())
+              if not p.is_file() or p.read_bytes() != data]
+    return differ + orphan_plots(files, out)

@@ -106,10 +106,11 @@ def mann_whitney_p(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndar
     """Two-sided p-value of the Mann-Whitney U test (scipy's "auto" method: exact for small
     samples without ties, the normal approximation with tie correction otherwise).
 
-    NaN when either sample is empty, or when every value of both is the same (no ranking).
+    NaN when either sample has fewer than two values (as for Welch: one value is no sample) or
+    every value of both is the same (no ranking).
     """
     x, y = _as_sample(a), _as_sample(b)
-    if x.size == 0 or y.size == 0 or np.ptp(np.concatenate([x, y])) == 0:
+    if x.size < 2 or y.size < 2 or np.ptp(np.concatenate([x, y])) == 0:
         return math.nan
     return float(sps.mannwhitneyu(x, y, alternative="two-sided").pvalue)
 
