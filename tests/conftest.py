@@ -32,3 +32,33 @@ def untrained_checkpoint(tmp_path_factory) -> Path:
         extra={"model_version": 1},
     )
     return path
+
+
+@pytest.fixture(scope="module")
+def firmware_image() -> Path:
+    """The mps2-an386 app image QEMU boots (built once per worker; skips without the tools)."""
+    from qemu_board import qemu_image
+
+    return qemu_image()
+
+
+@pytest.fixture(scope="module")
+def exported(untrained_checkpoint, tmp_path_factory):
+    """version -> a FORMAT_FIXED_POINT blob of the untrained model, as `navhd export` makes it
+    (each version made once per module)."""
+    from navhd_sim.rollouts import simulated_ranges
+
+    from navhd.export.exporter import export_checkpoint
+
+    out = tmp_path_factory.mktemp("exported")
+    blobs: dict[int, bytes] = {}
+
+    def blob(version: int) -> bytes:
+        if version not in blobs:
+            report = export_checkpoint(untrained_checkpoint, out / f"v{version}",
+                                       version=version, frames=simulated_ranges,
+                                       observations=200)
+            blobs[version] = Path(report.blob).read_bytes()
+        return blobs[version]
+
+    return blob

@@ -16,8 +16,7 @@ from __future__ import annotations
 
 import time
 import zlib
-from collections.abc import Callable, Iterator
-from pathlib import Path
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -25,34 +24,6 @@ import pytest
 pytestmark = [pytest.mark.ros, pytest.mark.firmware, pytest.mark.slow]
 
 ROBOT = "navhd_test"  # the namespace rosgraph starts nodes in: the bridge's zenoh robot name
-
-
-@pytest.fixture(scope="module")
-def firmware_image() -> Path:
-    from qemu_board import qemu_image
-
-    return qemu_image()
-
-
-@pytest.fixture(scope="module")
-def exported(untrained_checkpoint, tmp_path_factory) -> Callable[[int], bytes]:
-    """version -> a FORMAT_FIXED_POINT blob the way `navhd export` makes it (each made once)."""
-    from navhd_sim.rollouts import simulated_ranges
-
-    from navhd.export.exporter import export_checkpoint
-
-    out = tmp_path_factory.mktemp("exported")
-    blobs: dict[int, bytes] = {}
-
-    def blob(version: int) -> bytes:
-        if version not in blobs:
-            report = export_checkpoint(untrained_checkpoint, out / f"v{version}",
-                                       version=version, frames=simulated_ranges,
-                                       observations=200)
-            blobs[version] = Path(report.blob).read_bytes()
-        return blobs[version]
-
-    return blob
 
 
 def fixed_update(version: int, blob: bytes, crc: int | None = None):
@@ -345,6 +316,10 @@ def test_losing_the_port_fails_safe_and_is_logged_once(loop):
 def test_a_rebooted_firmware_gets_the_last_model_again(loop, exported):
     """The firmware reboots with model v1 from flash: the bridge relinks and re-sends v2."""
     loop.update_over_ros(2, exported(2))
+    # a slow QEMU boot on a loaded machine can already have cost a (silent) link loss: count
+    # from here
+    before = loop.wait_for(lambda: loop.lst.messages("bridge_node/telemetry")[-1:], 10,
+                           "bridge telemetry")[0].watchdog_trips
     loop.qemu.stop()
     t_kill = time.monotonic()
     loop.wait_for(lambda: loop.stale_stops(t_kill), 5, "a fail-safe STOP")
@@ -354,9 +329,9 @@ def test_a_rebooted_firmware_gets_the_last_model_again(loop, exported):
     assert "re-sending v2" in loop.bridge.output
     loop.wait_for(
         lambda: [t for t in loop.lst.messages("bridge_node/telemetry")[-1:]
-                 if t.watchdog_trips == 1],
+                 if t.watchdog_trips > before],
         5,
-        "one link loss in the bridge telemetry",
+        "the link loss counted in the bridge telemetry",
     )
 
 

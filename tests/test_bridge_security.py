@@ -47,34 +47,6 @@ NEVER_S = 2.0  # s a refused put is watched for: an allowed one reaches the brid
 
 
 @pytest.fixture(scope="module")
-def firmware_image() -> Path:
-    from qemu_board import qemu_image
-
-    return qemu_image()
-
-
-@pytest.fixture(scope="module")
-def exported(untrained_checkpoint, tmp_path_factory) -> Callable[[int], bytes]:
-    """version -> a FORMAT_FIXED_POINT blob as `navhd export` makes it (each made once)."""
-    from navhd_sim.rollouts import simulated_ranges
-
-    from navhd.export.exporter import export_checkpoint
-
-    out = tmp_path_factory.mktemp("exported")
-    blobs: dict[int, bytes] = {}
-
-    def blob(version: int) -> bytes:
-        if version not in blobs:
-            report = export_checkpoint(untrained_checkpoint, out / f"v{version}",
-                                       version=version, frames=simulated_ranges,
-                                       observations=200)
-            blobs[version] = Path(report.blob).read_bytes()
-        return blobs[version]
-
-    return blob
-
-
-@pytest.fixture(scope="module")
 def keys(tmp_path_factory) -> dict[str, tuple[object, Path]]:
     """name -> (Signer, public key file): the owner's key, which the bridge trusts, and a
     stranger's."""
