@@ -20,6 +20,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bringup": ("navhd_bringup.cli.bringup", "start a scenario's nodes as separate processes"),
     "record": ("navhd_bringup.cli.record", "record a demonstrator or teleop dataset to rosbag2"),
     "demo": ("navhd_bringup.cli.demo", "the main job: closed-loop sim + policy run, bag, summary"),
+    "demo-hil": ("navhd_bringup.cli.demo_hil", "the sim around the real firmware under QEMU: "
+                 "bag, summary, agreement, latency"),
     "keys": ("navhd_bringup.cli.keys", "model signing keys and the zenoh link's certificates"),
     "experiment": ("navhd_bringup.cli.experiment", "run the paper's experiments to results/NAME"),
     "report": ("navhd_bringup.cli.report", "write docs/RESULTS.md and plots from results/"),
