@@ -109,6 +109,7 @@ class Actor:
         self.transitions = 0
         self.episodes = 0
         self.undecodable_updates = 0
+        self.superseded = 0  # updates replaced by a later arrival before the loader took them
         self.returns: deque[float] = deque(maxlen=100)
         self.started = time.monotonic()
         self._mail: list[Update] = []
@@ -134,6 +135,8 @@ class Actor:
         with self._mail_cv:
             # The latest arrival replaces one still waiting, as in policy_node: judging by the
             # waiting one's version would let an unsigned v4e9 shadow every genuine update.
+            if self._mail:
+                self.superseded += 1
             self._mail[:] = [update]
             self._mail_cv.notify()
 
@@ -210,7 +213,8 @@ class Actor:
             "transitions": self.transitions, "episodes": self.episodes,
             "epsilon": self.epsilon(), "model_version": self.model_version,
             "models_accepted": self.gate.accepted, "refused": dict(self.gate.refused),
-            "undecodable_updates": self.undecodable_updates, "gate": self.gate.mode,
+            "undecodable_updates": self.undecodable_updates, "superseded": self.superseded,
+            "gate": self.gate.mode,
             "recent_return_mean": float(np.mean(self.returns)) if self.returns else None,
         }
 
