@@ -222,3 +222,18 @@ def test_actor_without_keys_refuses_every_update(learner_versions):
         assert actor.model_version == 0
     finally:
         actor.stop()
+
+
+@pytest.mark.parametrize("name,mode", [("fleet_router", "router"), ("fleet_client", "client")])
+def test_shipped_fleet_zenoh_configs_load_and_stay_on_loopback(name, mode):
+    import json
+    from pathlib import Path
+
+    from navhd.bridge.zenoh_mirror import config_from_file
+
+    conf = config_from_file(Path(__file__).parents[1] / "bringup" / "zenoh" / f"{name}.json5")
+    assert json.loads(conf.get_json("mode")) == mode
+    endpoints = json.loads(conf.get_json("listen/endpoints" if mode == "router"
+                                         else "connect/endpoints"))
+    assert endpoints == ["tcp/127.0.0.1:7447"]
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False

@@ -25,6 +25,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "keys": ("navhd_bringup.cli.keys", "model signing keys and the zenoh link's certificates"),
     "experiment": ("navhd_bringup.cli.experiment", "run the paper's experiments to results/NAME"),
     "report": ("navhd_bringup.cli.report", "write docs/RESULTS.md and plots from results/"),
+    "fleet": ("navhd_bringup.cli.fleet", "a zenoh router, one learner and N simulated actors"),
 }
 
 
