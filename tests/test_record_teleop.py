@@ -4,6 +4,7 @@ The test holds the pty's master side (it types), teleop_node gets the slave side
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import subprocess
 import termios
@@ -109,22 +110,32 @@ def test_keys_drive_and_the_terminal_comes_back():
 
 
 def test_navhd_record_teleop_drives_the_sim_and_records_it(tmp_path):
-    """`navhd record --source teleop`: sim + recorder in the background, teleop on this tty."""
+    """`navhd record --source teleop` on a pseudo-terminal: sim + recorder + viz in the
+    background logging to BAG.log, teleop's live view and key help on the terminal."""
+    import re
+    import struct
     import sys
 
     from rosgraph import listener
+    from screen_reader import ScreenReader
+    from waiting import wait_for
 
     from navhd.bags import read_imitation
     from navhd.ros import interface as ri
+    from navhd.teleop_screen import KEY_HELP
     from navhd_msgs.msg import Action, Transition
 
     bag = tmp_path / "teleop_bag"
+    log_file = tmp_path / "teleop_bag.log"
     namespace = "/navhd_test_teleop"
+    cols, rows = 100, 36
     master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, cols, 0, 0))
     proc = subprocess.Popen([sys.executable, "-m", "navhd_bringup", "record", "--source", "teleop",
-                             "--out", str(bag), "--namespace", namespace],
+                             "--out", str(bag), "--namespace", namespace, "--viz-port", "0"],
                             stdin=slave, stdout=slave, stderr=slave, start_new_session=True)
     output = bytearray()
+    lock = threading.Lock()
 
     def drain() -> None:
         while True:
@@ -134,9 +145,22 @@ def test_navhd_record_teleop_drives_the_sim_and_records_it(tmp_path):
                 return
             if not chunk:
                 return
-            output.extend(chunk)
+            with lock:
+                output.extend(chunk)
 
     threading.Thread(target=drain, daemon=True).start()
+
+    def shown() -> str:
+        with lock:
+            return output.decode(errors="replace")
+
+    def screen() -> list[str]:
+        term = ScreenReader(cols, rows)
+        term.feed(shown())
+        return term.lines()
+
+    def node_log() -> str:
+        return log_file.read_text() if log_file.exists() else ""
 
     class Record:  # what waiting.wait_for watches
         name = "navhd record"
@@ -146,14 +170,18 @@ def test_navhd_record_teleop_drives_the_sim_and_records_it(tmp_path):
 
         @property
         def output(self) -> str:
-            return output.decode(errors="replace")
+            return shown() + "\n--- " + str(log_file) + "\n" + node_log()[-3000:]
 
     record = [Record()]
     try:
         with listener(namespace=namespace) as lst:
             lst.subscribe(Transition, ri.TRANSITION, ri.TRANSITION_QOS)
-            lst.wait_for(lambda: f"recording {namespace}/action" in record[0].output, 60,
-                         "the recorder recording teleop's actions", record)
+            # teleop's action topic appears seconds before the sim's: wait for all that the
+            # imitation pairs need, or the first keys go unrecorded
+            needed = [f"recording {namespace}/{topic} " for topic in
+                      ("action", "range_array", "sensor_layout", "transition")]
+            wait_for(lambda: all(line in node_log() for line in needed), 60,
+                     "the recorder recording actions and ranges (in the node log)", record)
             for key, action in [("w", Action.FORWARD)] * 6 + [("a", Action.FORWARD_LEFT)] * 4 \
                     + [("d", Action.FORWARD_RIGHT)] * 4:
                 n = len(lst.messages(ri.TRANSITION))
@@ -162,12 +190,60 @@ def test_navhd_record_teleop_drives_the_sim_and_records_it(tmp_path):
                 lst.wait_for(lambda n=n, a=action: any(
                     t.action == a for t in lst.messages(ri.TRANSITION)[n:]), 10,
                     f"a sim step with action {action}", record)
+
+            # After all that logging, the terminal still shows the help, the picture, the
+            # action in force, the counters, and the node log's tail in its own region.
+            def view_is_up() -> bool:
+                text = "\n".join(screen())
+                counted = re.search(r"episode (\d+) step (\d+)", text)
+                seen = {(t.episode, t.step + 1) for t in lst.messages(ri.TRANSITION)}
+                return bool("action FORWARD_RIGHT" in text and counted
+                            and (int(counted[1]), int(counted[2])) in seen
+                            and "-- node logs: " in text and "[recorder_node]" in text)
+
+            wait_for(view_is_up, 10, "the live view with the last action and counters", record)
+            lines = screen()
+            help_rows = " ".join(line.strip() for line in lines[:3])
+            assert KEY_HELP in help_rows, "\n".join(lines)
+            walls = [i for i, line in enumerate(lines) if line.startswith("#####")]
+            assert len(walls) == 2 and walls[1] - walls[0] >= 10, "\n".join(lines)
+            picture = "".join(lines[walls[0]:walls[1] + 1])
+            assert any(arrow in picture for arrow in "><^v"), "\n".join(lines)  # the robot
+            assert "0" in picture  # a chaser
+            assert "sonar: " in "\n".join(lines) and "no frame yet" not in "\n".join(lines)
+            header = next(i for i, line in enumerate(lines) if line.startswith("-- node logs: "))
+            assert header > walls[1] and str(log_file) in lines[header]
+        raw = shown()
+        # the nodes' lines reach the terminal only through the view's log region (each drawn at
+        # a position), never as scrolling text
+        for name in ("[recorder_node]", "[sim_node]", "[viz_node]", "[bringup]"):
+            for m in re.finditer(re.escape(name), raw):
+                assert re.search(r"\x1b\[\d+;1H$", raw[max(0, m.start() - 12):m.start()]), \
+                    f"{name} written outside the view: {raw[m.start() - 80:m.start() + 80]!r}"
+        assert f"recording {namespace}/action" in node_log()
         os.write(master, b"q")
-        assert proc.wait(timeout=60) == 0, output.decode(errors="replace")[-3000:]
+        assert proc.wait(timeout=60) == 0, Record().output[-5000:]
     finally:
         if proc.poll() is None:
             proc.kill()
         os.close(slave)
+    term = ScreenReader(cols, rows)
+    term.feed(shown())
+    assert not term.alternate  # the shell's screen is back, as it was plus record's last words
+    after = "".join(term.lines())  # a wrapped line's rows run on: no padding between them
+    assert f"navhd record: node logs in {log_file}" in after and "train with:" in after
+    assert "#####" not in after and KEY_HELP not in after
+    assert "exited with" in node_log()  # the runner's stop, logged to the file as well
     obs, actions, stats = read_imitation([bag])
     assert len(obs) >= 5, stats
     assert {1, 2, 3} <= set(actions.tolist()), actions
+
+
+def test_navhd_record_teleop_refuses_without_a_terminal(tmp_path):
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "navhd_bringup", "record", "--source", "teleop",
+                           "--out", str(tmp_path / "bag")], stdin=subprocess.DEVNULL,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0 and "stdin is not a terminal" in proc.stderr
+    assert not (tmp_path / "bag").exists() and not (tmp_path / "bag.log").exists()

@@ -89,6 +89,9 @@ def test_an_empty_world_says_it_waits_and_a_tiny_terminal_says_it_is_too_small()
 def test_log_lines_lose_their_escapes_and_control_characters():
     assert clean("\x1b[31m[WARN]\x1b[0m x\ty\r\n") == "[WARN] x   y"
     assert clean("bell\x07 ok") == "bell ok"
+    ros = "[recorder_node] [{}] [1797400352.193798062] [ns.recorder_node]: recording /ns/odom"
+    assert clean(ros.format("INFO")) == "[recorder_node] recording /ns/odom"
+    assert clean(ros.format("WARN")) == "[recorder_node] WARN: recording /ns/odom"
 
 
 def test_frames_draw_the_lines_in_place_and_only_what_changed():

@@ -35,6 +35,8 @@ LOG_LINES = 5  # lines of the node log kept under the picture
 MIN_PICTURE = (10, 5)  # cols, rows: what text_view needs
 CELL_ASPECT = 2.0  # a terminal cell is about twice as tall as it is wide
 _CONTROL = re.compile(r"\x1b\[[0-?]*[ -/]*[@-~]|\x1b.|[\x00-\x08\x0b-\x1f\x7f]")
+# rcutils' "[INFO] [1797400352.19] [ns.recorder_node]: " prefix: the runner's "[name]" says who
+_ROS_PREFIX = re.compile(r"\[(DEBUG|INFO|WARN|ERROR|FATAL)\] \[[\d.]+\] \[[^\]]*\]: ")
 
 
 @dataclass
@@ -47,8 +49,10 @@ class TeleopStatus:
 
 
 def clean(line: str) -> str:
-    """A log line safe to draw: no escape sequences or control characters, tabs as spaces."""
-    return _CONTROL.sub("", line.expandtabs(4).rstrip("\r\n"))
+    """A log line safe and short to draw: no escape sequences or control characters, tabs as
+    spaces, and ROS's level/stamp/logger prefix cut to the level (none for INFO)."""
+    text = _CONTROL.sub("", line.expandtabs(4).rstrip("\r\n"))
+    return _ROS_PREFIX.sub(lambda m: "" if m[1] == "INFO" else f"{m[1]}: ", text)
 
 
 def status_lines(scene: SceneState, status: TeleopStatus) -> list[str]:

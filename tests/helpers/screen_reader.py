@@ -1,8 +1,9 @@
 """A small terminal emulator for tests: what a person would see after a stream of output.
 
 It knows what `navhd.teleop_screen` writes (CUP `ESC[r;cH`, EL `ESC[K`, ED `ESC[2J`, the
-alternate-screen and cursor modes `ESC[?...h/l`) and plain text with CR / LF (scrolling at the
-bottom), which is how any stray log line would land. Other escapes are skipped.
+alternate-screen and cursor modes `ESC[?...h/l`, 1049 keeping the normal screen aside) and plain
+text with CR / LF (scrolling at the bottom), which is how any stray log line would land. Other
+escapes are skipped.
 """
 from __future__ import annotations
 
@@ -16,7 +17,9 @@ class ScreenReader:
         self.cols, self.rows = cols, rows
         self.grid = [[" "] * cols for _ in range(rows)]
         self.row = self.col = 0
+        self._cursor = (0, 0)
         self.alternate = False
+        self._main: list[list[str]] | None = None  # the normal screen while the alternate shows
 
     def feed(self, text: str) -> None:
         i = 0
@@ -50,8 +53,13 @@ class ScreenReader:
 
     def _escape(self, params: str, final: str) -> None:
         if params.startswith("?"):
-            if params[1:] == "1049":
+            if params[1:] == "1049" and (final == "h") != self.alternate:
                 self.alternate = final == "h"
+                if self.alternate:  # xterm: save the cursor, switch to a cleared screen
+                    self._main, self._cursor = self.grid, (self.row, self.col)
+                    self.grid = [[" "] * self.cols for _ in range(self.rows)]
+                else:
+                    self.grid, (self.row, self.col) = self._main or self.grid, self._cursor
             return
         numbers = [int(p) if p else 0 for p in params.split(";")] if params else []
         if final == "H":

@@ -2,15 +2,18 @@
 
 `--source demonstrator` drives with the scripted demonstrator (scenario sim_demonstrator);
 `--source teleop` lets you drive from this terminal (keys in teleop_node's help) while sim_node
-runs. Either way recorder_node writes what the learner reads (`navhd train --algo imitation
---data BAG`): range_array, the per-sensor range/* topics, action, cmd_vel, sensor_layout,
-transition and odom.
+runs: the terminal shows teleop's live view (the scene, the action, the counters, the key help),
+and the other nodes' log lines go to BAG.log beside the bag folder (its last lines under the
+picture) instead of scrolling the help away. Either way recorder_node writes what the learner
+reads (`navhd train --algo imitation --data BAG`): range_array, the per-sensor range/* topics,
+action, cmd_vel, sensor_layout, transition and odom.
 """
 
 from __future__ import annotations
 
 import argparse
 import subprocess
+import sys
 from pathlib import Path
 
 TOPICS = ["range_array", "range/*", "action", "cmd_vel", "sensor_layout", "transition", "odom"]
@@ -38,13 +41,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from navhd_bringup.runner import Runner, executable_path, viz_extra
-    from navhd_bringup.scenarios import RECORDER, TELEOP
+    from navhd_bringup.runner import Runner, viz_extra
+    from navhd_bringup.scenarios import RECORDER
 
     if args.out.exists():
         raise SystemExit(f"navhd record: {args.out} exists; choose a new bag folder")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     teleop = args.source == "teleop"
+    if teleop and not sys.stdin.isatty():
+        raise SystemExit("navhd record --source teleop: stdin is not a terminal; run it in a "
+                         "terminal to drive with the keyboard (or use --source demonstrator)")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     overrides = {
         "sim_node": {
             "time_scale": 1.0 if teleop else args.time_scale,
@@ -56,17 +62,7 @@ def run(args: argparse.Namespace) -> int:
     }
     viz = viz_extra(teleop if args.viz is None else args.viz, args.viz_port, overrides)
     if teleop:
-        # sim + recorder in the background; teleop_node owns this terminal until you press q.
-        runner = Runner("sim", args.namespace, overrides, extra=(RECORDER, *viz))
-        runner.start()
-        try:
-            subprocess.run(
-                [str(executable_path(TELEOP)), "--ros-args", "-r", f"__ns:={args.namespace}"],
-                check=False,
-            )
-        finally:
-            runner.stop()
-        status = 0
+        status = drive(args, overrides, (RECORDER, *viz))
     else:
         status = Runner("sim_demonstrator", args.namespace, overrides,
                         extra=(RECORDER, *viz)).run(args.duration)
@@ -75,3 +71,34 @@ def run(args: argparse.Namespace) -> int:
         f"imitation --model navhd --data {args.out} --out runs/imitation"
     )
     return status
+
+
+def log_path_of(bag: Path) -> Path:
+    """Where teleop's background nodes log: beside the bag (the recorder creates the folder)."""
+    return bag.with_name(bag.name + ".log")
+
+
+def drive(args: argparse.Namespace, overrides: dict[str, dict], extra: tuple) -> int:
+    """sim + recorder (+ viz) in the background, logging to a file; teleop_node owns this
+    terminal until you press q. 0 when teleop quit cleanly."""
+    from navhd_bringup.runner import Runner, executable_path
+    from navhd_bringup.scenarios import TELEOP
+
+    log_path = log_path_of(args.out)
+    print(f"navhd record: node logs in {log_path}", flush=True)
+    with log_path.open("w", encoding="utf-8") as log:
+        runner = Runner("sim", args.namespace, overrides, extra=extra, out=log)
+        runner.start()
+        try:
+            teleop = subprocess.run(
+                [str(executable_path(TELEOP)), "--ros-args", "-r", f"__ns:={args.namespace}",
+                 "-p", f"log_file:={log_path}"],
+                check=False,
+            )
+        finally:
+            runner.stop()
+    if teleop.returncode != 0:
+        print(f"navhd record: teleop_node exited with {teleop.returncode}; see {log_path}",
+              file=sys.stderr)
+        return 1
+    return 0

@@ -6,12 +6,18 @@ Publishes:
   action (navhd_msgs/Action, commands QoS)  source SOURCE_TELEOP, reason REASON_COMMANDED: at once
                                             on every key, and the action in force at `rate` Hz
                                             (the robot's watchdog stops it when the link is quiet)
-It starts in STOP, sends STOP when it quits, and puts the terminal back as it found it however it
-ends. With stdin not a terminal (piped, in the background) it refuses to start: exit status 2,
-as with a bad parameter.
+Subscribes (for its own view only; driving needs none of them):
+  odom, sensor_layout, range_array, transition, markers/world, markers/chasers
+When stdout is a terminal too (and `screen` is on) it draws, in place, the live picture of the
+arena, the robot, the chasers and the sonar echoes, the action in force, the episode counters,
+the key help and the last lines of `log_file` (`navhd.teleop_screen`); otherwise it logs the help
+and each change of action as lines. It starts in STOP, sends STOP when it quits, and puts the
+terminal (and the screen) back as it found it however it ends. With stdin not a terminal (piped,
+in the background) it refuses to start: exit status 2, as with a bad parameter.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import sys
@@ -20,13 +26,18 @@ import time
 import tty
 
 import rclpy
+from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from visualization_msgs.msg import MarkerArray
 
 from navhd.actions import ACTION_NAMES
 from navhd.ros import interface as ri
+from navhd.ros import scene as rs
 from navhd.ros.params import Param, ParameterError, declare
-from navhd_msgs.msg import Action
+from navhd.scene import SceneState, planar_yaw
+from navhd.teleop_screen import KEY_HELP, AnsiScreen, LogTail, TeleopStatus, screen_lines
+from navhd_msgs.msg import Action, RangeArray, SensorLayout, Transition
 
 QUIT = -1
 KEYS = {
@@ -37,13 +48,16 @@ KEYS = {
     "q": QUIT, "\x03": QUIT,
 }
 NAMES = dict(enumerate(ACTION_NAMES))
-HELP = ("teleop: w/Up forward, a/Left forward-left, d/Right forward-right, "
-        "s/Down/space stop, q quit")
+HELP = KEY_HELP
+REDRAW_S = 0.1  # the screen follows the 5 Hz sensor frames without flicker
+REPAINT_S = 1.0  # a full repaint now and then mends anything else written on the terminal
 NAN_SCORES = [float("nan")] * Action.NUM_ACTIONS
 
 PARAMS = (
     Param("rate", 10.0, "Hz at which the action in force is repeated", low=0.0,
           low_exclusive=True),
+    Param("screen", True, "draw the live view and key help in place when stdout is a terminal"),
+    Param("log_file", "", "a file whose last lines the view shows (navhd record's node log)"),
 )
 
 
@@ -94,23 +108,39 @@ class Terminal:
 
 
 class TeleopNode(Node):
-    def __init__(self, terminal: Terminal) -> None:
+    def __init__(self, terminal: Terminal, screen_fd: int | None = None) -> None:
         super().__init__("teleop_node")
-        rate = declare(self, PARAMS)["rate"]
+        p = declare(self, PARAMS)
         self.terminal = terminal
         self.action = Action.STOP
         self.quit = False
+        self.sent = 0
         self.pub = self.create_publisher(Action, ri.ACTION, ri.COMMAND_QOS)
-        self.create_timer(1.0 / rate, self.publish)
+        self.create_timer(1.0 / p["rate"], self.publish)
         self.create_timer(0.01, self.poll_keys)
-        self.get_logger().info(HELP)
+        self.screen = AnsiScreen(screen_fd) if p["screen"] and screen_fd is not None else None
+        self.log_file = p["log_file"] or None
+        if self.screen is None:
+            self.get_logger().info(HELP)
+            return
+        self.scene = SceneState()
+        self.log_tail = LogTail(self.log_file) if self.log_file else None
+        self.last_repaint = 0.0
+        self.create_subscription(Odometry, ri.ODOM, self.on_odom, ri.STATUS_QOS)
+        self.create_subscription(SensorLayout, ri.SENSOR_LAYOUT, self.on_layout, ri.LATCHED_QOS)
+        self.create_subscription(RangeArray, ri.RANGE_ARRAY, self.on_ranges, ri.SENSOR_QOS)
+        self.create_subscription(Transition, ri.TRANSITION, self.on_transition,
+                                 ri.TRANSITION_QOS)
+        self.create_subscription(MarkerArray, rs.WORLD_MARKERS, self.on_world, ri.LATCHED_QOS)
+        self.create_subscription(MarkerArray, rs.CHASER_MARKERS, self.on_chasers, ri.STATUS_QOS)
+        self.create_timer(REDRAW_S, self.redraw)
 
     def poll_keys(self) -> None:
         for command in parse_keys(self.terminal.read()):
             if command == QUIT:
                 self.quit = True
                 return
-            if command != self.action:
+            if command != self.action and self.screen is None:  # the screen shows it instead
                 self.get_logger().info(NAMES[command])
             self.action = command
             self.publish()
@@ -121,6 +151,49 @@ class TeleopNode(Node):
                      reason=Action.REASON_COMMANDED)
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub.publish(msg)
+        self.sent += 1
+
+    # --- topics -> teleop's view (as viz_node fills its scene) --------------------------------
+    def on_odom(self, msg: Odometry) -> None:
+        p = msg.pose.pose
+        self.scene.pose = (p.position.x, p.position.y,
+                           planar_yaw(p.orientation.z, p.orientation.w))
+
+    def on_layout(self, msg: SensorLayout) -> None:
+        try:
+            self.scene.layout = ri.layout_from_msg(msg)
+        except ValueError:  # the view draws no echoes; driving is unaffected
+            self.scene.layout = None
+
+    def on_ranges(self, msg: RangeArray) -> None:
+        self.scene.ranges = list(msg.ranges)
+
+    def on_transition(self, msg: Transition) -> None:
+        self.scene.counters.add(int(msg.episode), int(msg.step), float(msg.reward),
+                                bool(msg.terminated), bool(msg.truncated))
+
+    def on_world(self, msg: MarkerArray) -> None:
+        arena = rs.arena_of(msg)
+        if arena is not None:
+            self.scene.arena, self.scene.walls = arena
+        self.scene.obstacles = rs.discs_of(msg, "obstacles")
+        self.scene.footprint = rs.footprint_of(msg) or self.scene.footprint
+
+    def on_chasers(self, msg: MarkerArray) -> None:
+        self.scene.chasers = rs.discs_of(msg, "chasers")
+
+    def redraw(self) -> None:
+        assert self.screen is not None
+        if self.log_tail is not None:
+            self.log_tail.poll()
+        cols, rows = self.screen.size()
+        status = TeleopStatus(self.action, self.sent, self.log_file)
+        log = list(self.log_tail.lines) if self.log_tail is not None else []
+        now = time.monotonic()
+        repaint = now - self.last_repaint >= REPAINT_S
+        if repaint:
+            self.last_repaint = now
+        self.screen.draw(screen_lines(self.scene, status, log, cols, rows), force=repaint)
 
 
 def main(args=None) -> int:
@@ -129,17 +202,19 @@ def main(args=None) -> int:
         print("teleop_node: stdin is not a terminal; run it in a terminal to drive with the "
               "keyboard (ros2 run navhd teleop_node)", file=sys.stderr)
         return 2
+    out = sys.stdout.fileno()
     rclpy.init(args=args)
     node = None
     status = 0
     try:
         with Terminal(fd) as terminal:
-            node = TeleopNode(terminal)
-            while rclpy.ok() and not node.quit:
-                rclpy.spin_once(node, timeout_sec=0.05)
-            if rclpy.ok():  # leave the robot standing, not driving (SIGTERM: too late for that)
-                node.publish(Action.STOP)
-                time.sleep(0.2)  # let the reliable STOP reach its subscribers before we vanish
+            node = TeleopNode(terminal, out if os.isatty(out) else None)
+            with node.screen or contextlib.nullcontext():
+                while rclpy.ok() and not node.quit:
+                    rclpy.spin_once(node, timeout_sec=0.05)
+                if rclpy.ok():  # leave the robot standing, not driving (SIGTERM: too late)
+                    node.publish(Action.STOP)
+                    time.sleep(0.2)  # let the reliable STOP reach its subscribers first
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterError as exc:  # as ri.spin_node reports it
