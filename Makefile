@@ -18,6 +18,8 @@ help:
 	@echo "make setup     create .venv and build navhd_msgs (the others call it)"
 	@echo "make lock      re-resolve requirements/requirements.in into requirements.lock"
 	@echo "make lint      ruff over everything, mypy over the ROS-free core (also inside make test)"
+	@echo "make experiments        the paper's experiments to results/ (resumable; JOBS=2)"
+	@echo "make experiments-smoke  every experiment at a tiny size, afresh, into results-smoke/"
 
 setup:
 	@bash scripts/setup.sh
@@ -42,6 +44,17 @@ flash: setup
 FUZZ_SECONDS ?= 60
 fuzz: setup
 	@bash scripts/firmware.sh fuzz $(FUZZ_SECONDS)
+
+# Every spec of bringup/config/experiments/ (a rerun skips what is done, resumes what a kill cut).
+JOBS ?= 2
+.PHONY: experiments experiments-smoke
+experiments: setup
+	$(PY) -m navhd_bringup experiment all --jobs $(JOBS)
+
+# The same pipeline at a tiny size, from nothing each time, so no stage can rot unnoticed.
+experiments-smoke: setup
+	rm -rf results-smoke
+	$(PY) -m navhd_bringup experiment all --smoke --jobs $(JOBS) --results-dir results-smoke
 
 lock:
 	uv pip compile --python-version 3.11 --python-platform x86_64-manylinux_2_28 \

@@ -26,6 +26,7 @@ from navhd.learn.imitation import ImitationConfig, ImitationTrainer
 from navhd.models import MODELS, build
 from navhd_bringup.cli.envs import SIM, make_demonstrator, make_vector_env, sim_layout
 
+DEFAULT_EPISODES = 1000
 DQN_COLUMNS = ["episode", "env_steps", "updates", "wall_s", "eval_reward_mean", "eval_reward_std",
                "eval_distance_mean", "eval_distance_std", "eval_collisions", "epsilon"]
 IMITATION_COLUMNS = ["epoch", "wall_s", "train_loss", "val_loss", "val_acc", "train_acc",
@@ -36,9 +37,11 @@ IMITATION_COLUMNS = ["epoch", "wall_s", "train_loss", "val_loss", "val_acc", "tr
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", choices=["dqn", "imitation"], default="dqn")
     parser.add_argument("--model", choices=sorted(MODELS), default="navhd")
-    parser.add_argument("--episodes", type=int, default=1000,
-                        help="DQN: training episodes; imitation: demonstrator episodes to record "
-                             "when no --data is given")
+    # None = not given: `--resume DIR --episodes N` must tell "N" from the default, N = 1000 too
+    parser.add_argument("--episodes", type=int, default=None,
+                        help=f"DQN: training episodes; imitation: demonstrator episodes to record "
+                             f"when no --data is given (default {DEFAULT_EPISODES}; with "
+                             f"--resume: the run's own)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, help="run folder (required unless --resume)")
     parser.add_argument("--sensors", type=int, default=None,
@@ -152,7 +155,9 @@ def run(args: argparse.Namespace) -> int:
         trainer_settings, model_hyper = split_overrides(overrides, trainer_cls)
         trainer_cfg = trainer_cls.from_dict(trainer_settings)
         cfg = {
-            "algo": args.algo, "model": args.model, "episodes": args.episodes, "seed": args.seed,
+            "algo": args.algo, "model": args.model,
+            "episodes": DEFAULT_EPISODES if args.episodes is None else args.episodes,
+            "seed": args.seed,
             "sensors": args.sensors, "profile": args.profile, "env": args.env,
             "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
             "data": [str(p) for p in args.data], "trainer": trainer_cfg.to_dict(),
@@ -288,17 +293,11 @@ def _resume(args: argparse.Namespace) -> int:
         stale.unlink()
     if ckpt.trainer_state is None or "dqn" not in ckpt.trainer_state:
         raise CheckpointError(f"{ckpt_path}: holds no trainer state to resume from")
-    if args.episodes != parser_default_episodes():
+    if args.episodes is not None:
         cfg["episodes"] = args.episodes  # `--resume DIR --episodes N` extends a finished run
     cfg["resumes"] = int(cfg.get("resumes", 0)) + 1
     _write_config(out, cfg)
     return _train_dqn(cfg, out, progress=not args.no_progress, ckpt=ckpt)
-
-
-def parser_default_episodes() -> int:
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    return parser.get_default("episodes")
 
 
 def _train_imitation(cfg: dict[str, Any], out: Path, progress: bool) -> int:
