@@ -91,21 +91,21 @@ def test_without_qemu_it_says_what_to_install_and_starts_nothing(tmp_path, monke
     out = tmp_path / "out"
     assert main(["demo-hil", "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "qemu-system-arm (apt install qemu-system-arm)" in err
+    assert "qemu-system-arm (apt-get install qemu-system-arm)" in err
     assert "arm-none-eabi-gcc" in err and "README.md" in err
     assert not out.exists()
 
 
-def write_bag(path: Path, frames, actions) -> None:
+def write_bag(path: Path, frames, actions, steps=()) -> None:
     """A bag like demo-hil's: frames [(stamp ns, ranges)], actions [(receive ns, stamp ns,
-    action, source, reason)], the default layout."""
+    action, source, reason)], transitions [(stamp ns, action)], the default layout."""
     from builtin_interfaces.msg import Time
     from rclpy.serialization import serialize_message
 
     from navhd.layout import default_layout
     from navhd.recorder import BagRecorder
     from navhd.ros import interface as ri
-    from navhd_msgs.msg import Action, RangeArray
+    from navhd_msgs.msg import Action, RangeArray, Transition
 
     def stamped(msg, ns: int):
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
@@ -113,7 +113,7 @@ def write_bag(path: Path, frames, actions) -> None:
 
     with BagRecorder(path) as bag:
         for topic, kind in (("range_array", "RangeArray"), ("action", "Action"),
-                            ("sensor_layout", "SensorLayout")):
+                            ("sensor_layout", "SensorLayout"), ("transition", "Transition")):
             bag.add_topic(f"{NS}/{topic}", f"navhd_msgs/msg/{kind}")
         layout = ri.layout_to_msg(default_layout(), Time(), "base_link")
         bag.write(f"{NS}/sensor_layout", 1, bytes(serialize_message(layout)))
@@ -124,6 +124,9 @@ def write_bag(path: Path, frames, actions) -> None:
             msg = stamped(Action(action=action, source=source, reason=reason, model_version=1,
                                  scores=[0.0] * 4), ns)
             bag.write(f"{NS}/action", received, bytes(serialize_message(msg)))
+        for ns, action in steps:
+            msg = stamped(Transition(action=action, state=[0.5] * 8, next_state=[0.5] * 8), ns)
+            bag.write(f"{NS}/transition", ns + 1000, bytes(serialize_message(msg)))
 
 
 def test_answers_pair_with_their_frames_by_stamp_and_are_timed_by_receipt(tmp_path):
@@ -133,7 +136,9 @@ def test_answers_pair_with_their_frames_by_stamp_and_are_timed_by_receipt(tmp_pa
     t0 = 1_800_000_000 * 1_000_000_000
     frames = [(t0 + i * 100 * ms, [float(i + 1)] * 8) for i in range(4)]
     actions = [
-        (t0 + 10 * ms, t0, 1, 1, 0),  # frame 0 answered after 10 ms
+        # frame 0, stamped before the recorder held every topic (its first action came at
+        # t0 + 10 ms): paired, not timed
+        (t0 + 10 * ms, t0, 1, 1, 0),
         (t0 + 130 * ms, t0 + 100 * ms, 2, 1, 0),  # frame 1 after 30 ms
         (t0 + 450 * ms, t0 + 300 * ms, 3, 1, 0),  # frame 3 after 150 ms: later than the tick
         (t0 + 460 * ms, t0 + 460 * ms, 0, 1, 2),  # the bridge's fail-safe STOP: not an answer
@@ -147,8 +152,29 @@ def test_answers_pair_with_their_frames_by_stamp_and_are_timed_by_receipt(tmp_pa
     assert answers.actions.tolist() == [1, 2, 3]
     np.testing.assert_array_equal(answers.ranges[:, 0], [1.0, 2.0, 4.0])
     lat = hr.loop_latency(answers, tick_s=0.1)
-    assert lat.p50_ms == pytest.approx(30.0) and lat.max_ms == pytest.approx(150.0)
-    assert lat.late_share == pytest.approx(1 / 3)
+    assert (lat.samples, lat.not_timed) == (2, 1)
+    assert lat.p50_ms == pytest.approx(90.0) and lat.max_ms == pytest.approx(150.0)
+    assert lat.late_share == pytest.approx(0.5)
+
+
+def test_the_sims_steps_tell_which_answer_had_arrived(tmp_path):
+    from navhd_bringup import hil_recording as hr
+
+    ms = 1_000_000
+    t0 = 1_800_000_000 * 1_000_000_000
+    frames = [(t0 + i * 100 * ms, [1.0] * 8) for i in range(5)]
+    said = [1, 2, 2, 3, 1]  # the firmware's answers to frames 0..4
+    actions = [(ns + 5 * ms, ns, a, 1, 0) for (ns, _), a in zip(frames, said, strict=True)]
+    # step i + 1 ends between frame i and frame i + 1; applied: the answer to frame i (on time)
+    # or the one before (late)
+    steps = [(t0 + 150 * ms, 2),  # frame 1 said 2, frame 0 said 1: on time
+             (t0 + 250 * ms, 2),  # frames 2 and 1 both said 2: tells nothing
+             (t0 + 350 * ms, 2),  # frame 3 said 3, it still drove with 2: late
+             (t0 + 450 * ms, 1)]  # frame 4 said 1: on time
+    write_bag(tmp_path / "bag", frames, actions, steps)
+    answers, _ = hr.read_answers(tmp_path / "bag", NS)
+    share, told = hr.on_time_share(answers)
+    assert told == 3 and share == pytest.approx(2 / 3)
 
 
 def test_an_answer_received_before_its_frame_is_refused(tmp_path):

@@ -14,7 +14,13 @@ On those pairs this measures:
   serial -> firmware -> serial -> bridge_node -> DDS -> a subscriber. The recorder hears the same
   publication sim_node hears, in its own process on the same host and clock, so its receive time
   stands for sim_node's. An answer slower than one sim tick (dt / time_scale) misses the next
-  step: the sim then steps once more with the command before (`late_share`).
+  step: the sim then steps once more with the command before (`late_share`). Answers to frames
+  stamped before the recorder held every topic (its latest first message) are not timed: right
+  after subscribing to ~20 topics its callbacks lag by up to a second, which would be the
+  recorder's delay, not the loop's.
+- on time, as the sim saw it: each Transition names the action the step was taken with; where
+  the answers to the frame before the step and to the one before that differ, the step shows
+  which one had arrived (`on_time_share`: the sim's own record, no clock involved).
 """
 
 from __future__ import annotations
@@ -45,6 +51,9 @@ class Answers:
     model_versions: np.ndarray  # [N] int64
     received_ns: np.ndarray  # [N] int64: the recorder's receive time of the Action
     max_range: np.ndarray  # [d] the sim's layout (sensor_layout), for normalizing
+    settled_ns: int  # when the recorder held every topic it records (its latest first message)
+    frame_stamps_ns: np.ndarray  # [F] every recorded frame's stamp, sorted
+    steps: np.ndarray  # [T, 2] int64: each Transition's stamp and the action the sim applied
 
     def __len__(self) -> int:
         return len(self.stamps_ns)
@@ -66,12 +75,14 @@ def _ns(header: Any) -> int:
 def read_answers(bag: str | Path, namespace: str = "/microbot") -> tuple[Answers, Counts]:
     """The recorded frames and the firmware's answers to them, paired by stamp."""
     topics: dict[str, list] = {f"{namespace}/{t}": [] for t in
-                               ("range_array", "action", "sensor_layout")}
+                               ("range_array", "action", "sensor_layout", "transition")}
+    first: dict[str, int] = {}
     with AnyReader([Path(bag)], default_typestore=typestore("jazzy")) as reader:
-        conns = [c for c in reader.connections if c.topic in topics]
-        for conn, received, raw in reader.messages(connections=conns):
-            topics[conn.topic].append((received, reader.deserialize(raw, conn.msgtype)))
-    frames_in, actions_in, layouts = topics.values()
+        for conn, received, raw in reader.messages():
+            first.setdefault(conn.topic, received)
+            if conn.topic in topics:
+                topics[conn.topic].append((received, reader.deserialize(raw, conn.msgtype)))
+    frames_in, actions_in, layouts, transitions = topics.values()
     if not layouts:
         raise ValueError(f"{bag}: no {namespace}/sensor_layout: cannot normalize the frames")
     max_range = np.array([s.max_range for s in layouts[-1][1].sensors], dtype=np.float32)
@@ -95,6 +106,10 @@ def read_answers(bag: str | Path, namespace: str = "/microbot") -> tuple[Answers
         model_versions=np.array([a.model_version for _, a in paired], dtype=np.int64),
         received_ns=np.array([t for t, _ in paired], dtype=np.int64),
         max_range=max_range,
+        settled_ns=max(first.values()),
+        frame_stamps_ns=np.array(sorted(frames), dtype=np.int64),
+        steps=np.array([(_ns(t.header), t.action) for _, t in transitions],
+                       dtype=np.int64).reshape(-1, 2),
     )
     return answers, counts
 
@@ -142,6 +157,7 @@ class Latency:
     """Frame stamp -> Action received, over the answered frames (ms)."""
 
     samples: int
+    not_timed: int  # answers to frames stamped before the recorder held every topic
     p50_ms: float
     p99_ms: float
     max_ms: float
@@ -159,6 +175,29 @@ def loop_latency(answers: Answers, tick_s: float) -> Latency:
     if (ms < 0).any():
         raise ValueError(f"{int((ms < 0).sum())} Actions received before their frame's stamp: "
                          "the sim and the recorder do not share a clock")
-    return Latency(samples=len(ms), p50_ms=float(np.percentile(ms, 50)),
-                   p99_ms=float(np.percentile(ms, 99)), max_ms=float(ms.max()),
+    timed = answers.stamps_ns >= answers.settled_ns
+    if not timed.any():
+        raise ValueError("no answer to a frame stamped after the recorder held every topic")
+    ms = ms[timed]
+    return Latency(samples=len(ms), not_timed=int((~timed).sum()),
+                   p50_ms=float(np.percentile(ms, 50)), p99_ms=float(np.percentile(ms, 99)),
+                   max_ms=float(ms.max()),
                    tick_ms=tick_s * 1e3, late_share=float(np.mean(ms > tick_s * 1e3)))
+
+
+def on_time_share(answers: Answers) -> tuple[float, int]:
+    """(share of telling steps taken with the answer to the frame just before them, how many
+    steps told). A step tells when the answers to its frame and to the frame before differ."""
+    said = dict(zip(answers.stamps_ns.tolist(), answers.actions.tolist(), strict=True))
+    frames = answers.frame_stamps_ns
+    on_time = told = 0
+    for stamp, applied in answers.steps.tolist():
+        i = int(np.searchsorted(frames, stamp)) - 1  # the frame published a tick before
+        if i < 1:
+            continue
+        mine, before = said.get(int(frames[i])), said.get(int(frames[i - 1]))
+        if mine is None or before is None or mine == before:
+            continue
+        told += 1
+        on_time += applied == mine
+    return (on_time / told if told else float("nan")), told

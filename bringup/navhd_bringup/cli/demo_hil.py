@@ -33,10 +33,11 @@ from navhd_bringup.cli.demo import RECORDED, SHIPPED_MODEL
 
 # what the tools and the checks need beside the sim's topics: the firmware's reports
 RECORDED_HIL = [*RECORDED, "telemetry", "bridge_node/telemetry", "bridge_node/hello"]
+# what builds and boots the image; `make setup` installs them (apt, and cmake into the venv)
 TOOLS = {
-    "qemu-system-arm": "apt install qemu-system-arm",
-    "arm-none-eabi-gcc": "apt install gcc-arm-none-eabi",
-    "cmake": "apt install cmake",
+    "qemu-system-arm": "apt-get install qemu-system-arm",
+    "arm-none-eabi-gcc": "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi",
+    "cmake": "pip install cmake, or apt-get install cmake",
 }
 
 
@@ -80,12 +81,14 @@ def node_overrides(uart_url: str, sensors: int, bag: Path, args: argparse.Namesp
 def run(args: argparse.Namespace) -> int:
     missing = missing_tools()
     if missing:
-        print(f"navhd demo-hil: missing {', '.join(missing)}: the firmware is built with the ARM "
-              "toolchain and runs under QEMU (README.md, 'The firmware in the loop')",
-              file=sys.stderr)
+        print(f"navhd demo-hil: missing {'; '.join(missing)}. The firmware is built with the "
+              "ARM toolchain and runs under QEMU: `make setup` installs both (README.md, "
+              "'The firmware in the loop')", file=sys.stderr)
         return 2
-    if args.duration <= 0 or args.paired_episodes < 0:
-        raise SystemExit("navhd demo-hil: --duration must be > 0, --paired-episodes >= 0")
+    if args.duration <= 0 or args.time_scale <= 0 or args.paired_episodes < 0 \
+            or args.export_observations < 1:
+        raise SystemExit("navhd demo-hil: --duration and --time-scale must be > 0, "
+                         "--paired-episodes >= 0, --export-observations >= 1")
     from navhd.export.fixed_point import from_blob
     from navhd_bringup.cli.demo import ensure_model
     from navhd_bringup.qemu import ICOUNT, Qemu, qemu_image, shipped_blob
@@ -135,6 +138,7 @@ def recorded_figures(bag: Path, model: Path, blob: bytes, args: argparse.Namespa
     shown = draw_run(bag, args.namespace, config, args.out / "trajectory.png", summary)
     answers, counts = hr.read_answers(bag, args.namespace)
     latency = hr.loop_latency(answers, config.dt / args.time_scale)
+    on_time, told = hr.on_time_share(answers)
     return {
         "model": str(model), "profile": args.profile, "seed": args.seed,
         "wall_seconds": args.duration, "time_scale": args.time_scale,
@@ -148,7 +152,8 @@ def recorded_figures(bag: Path, model: Path, blob: bytes, args: argparse.Namespa
             "reference_mismatches": hr.reference_mismatches(answers, blob),
             "failsafe_stops": int((answers.reasons != hr.REASON_GREEDY).sum()),
         },
-        "loop_latency": latency.to_dict(),
+        "loop_latency": {**latency.to_dict(), "on_time_share": round(on_time, 4),
+                         "on_time_steps_told": told},
     }
 
 
@@ -203,7 +208,8 @@ def print_summary(result: dict, out: Path, bag: Path) -> None:
           f"{fw['reference_mismatches']} mismatches against the integer reference")
     print(f"loop latency (frame -> firmware Action -> sim): p50 {lat['p50_ms']:.1f} ms, "
           f"p99 {lat['p99_ms']:.1f} ms ({lat['late_share']:.1%} later than a "
-          f"{lat['tick_ms']:.0f} ms tick)")
+          f"{lat['tick_ms']:.0f} ms tick; the sim's steps show {lat['on_time_share']:.1%} "
+          f"on time, of {lat['on_time_steps_told']} that tell)")
     paired = result.get("paired")
     if paired:
         print(f"paired, {paired['episodes']} episodes ({paired['profile']}, seed "
