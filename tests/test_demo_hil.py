@@ -21,20 +21,22 @@ NS = "/navhd_demo_hil_test"
 SHIPPED = REPO / "models" / "navhd_dqn" / "model.pt"
 
 
-def firmware_answers_in(bag: Path) -> list[tuple[int, int]]:
-    """(receive ns, stamp ns) of every firmware Action in the bag, read here independently."""
+def firmware_answers_in(bag: Path) -> tuple[list[tuple[int, int]], int]:
+    """(receive ns, stamp ns) of every firmware Action in the bag, read here independently, and
+    the receive time by which every recorded topic had its first message."""
     from rosbags.highlevel import AnyReader
 
     from navhd.ros_types import typestore
 
-    out = []
+    out, first = [], {}
     with AnyReader([bag], default_typestore=typestore("jazzy")) as reader:
-        conns = [c for c in reader.connections if c.topic == f"{NS}/action"]
-        for conn, t, raw in reader.messages(connections=conns):
-            a = reader.deserialize(raw, conn.msgtype)
-            if a.source == 1 and a.reason != 2:  # FIRMWARE, not the bridge's STALE stop
-                out.append((t, a.header.stamp.sec * 1_000_000_000 + a.header.stamp.nanosec))
-    return out
+        for conn, t, raw in reader.messages():
+            first.setdefault(conn.topic, t)
+            if conn.topic == f"{NS}/action":
+                a = reader.deserialize(raw, conn.msgtype)
+                if a.source == 1 and a.reason != 2:  # FIRMWARE, not the bridge's STALE stop
+                    out.append((t, a.header.stamp.sec * 1_000_000_000 + a.header.stamp.nanosec))
+    return out, max(first.values())
 
 
 @pytest.mark.ros
@@ -67,10 +69,11 @@ def test_the_short_demo_hil_writes_the_demo_outputs_and_the_firmware_figures(tmp
     assert fw["agreement_with_float"] >= 0.9, fw
 
     lat = s["loop_latency"]
-    assert lat["samples"] == fw["answered"]
+    assert lat["samples"] + lat["not_timed"] == fw["answered"] and lat["samples"] >= 10, lat
     assert 0 < lat["p50_ms"] <= lat["p99_ms"] <= lat["max_ms"], lat
-    answers = firmware_answers_in(out / "bag")
-    ms = np.array([(t - stamp) / 1e6 for t, stamp in answers])
+    assert 0 <= lat["on_time_share"] <= 1 and lat["on_time_steps_told"] > 0, lat
+    answers, settled = firmware_answers_in(out / "bag")
+    ms = np.array([(t - stamp) / 1e6 for t, stamp in answers if stamp >= settled])
     # every firmware Action answers a frame; the figures are those of the bag's own stamps
     assert len(answers) == fw["firmware_actions"]
     assert np.percentile(ms, 50) == pytest.approx(lat["p50_ms"], abs=1e-3)
