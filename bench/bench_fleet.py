@@ -13,7 +13,7 @@ Writes bench/results/fleet.json, with the load average at start and end: on a sh
 machine every process here competes with the others (and with whoever else is running), so the
 figures say what this host did then; re-measure on an idle machine.
 
-    .venv/bin/python bench/bench_fleet.py [--window 20] [--updates 6000] [--skip-curve]
+    .venv/bin/python bench/bench_fleet.py [--window 20] [--updates 60000] [--skip-curve]
 """
 
 from __future__ import annotations
@@ -184,9 +184,9 @@ def curve(n_actors: int, updates: int, work: Path, keyfiles, zenohd: str, points
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--window", type=float, default=20.0, help="s measured per throughput run")
-    p.add_argument("--updates", type=int, default=6000, help="learner updates per curve run")
-    p.add_argument("--points", type=int, default=8, help="models evaluated per curve")
-    p.add_argument("--episodes", type=int, default=20, help="greedy episodes per model")
+    p.add_argument("--updates", type=int, default=60_000, help="learner updates per curve run")
+    p.add_argument("--points", type=int, default=10, help="models evaluated per curve")
+    p.add_argument("--episodes", type=int, default=30, help="greedy episodes per model")
     p.add_argument("--zenohd", default=os.environ.get("NAVHD_ZENOHD", ""))
     p.add_argument("--skip-curve", action="store_true")
     args = p.parse_args()
