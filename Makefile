@@ -6,10 +6,11 @@ PY := $(VENV)/bin/python
 export PATH := $(VENV)/bin:$(PATH)
 export AMENT_PREFIX_PATH := $(VENV)
 
-.PHONY: setup test test-python test-firmware demo bench firmware flash fuzz lock lint clean help
+.PHONY: setup test test-python test-firmware demo demo-hil bench firmware flash fuzz lock lint clean help
 
 help:
 	@echo "make demo      the main job: train or load a NavHD policy, run sim + policy nodes, record a bag"
+	@echo "make demo-hil  the sim around the real firmware (QEMU): bag, summary, agreement, latency"
 	@echo "make test      the whole test suite (pytest + firmware host tests through ctest)"
 	@echo "make bench     benchmarks; results in bench/results/"
 	@echo "make firmware  build the nrf52833 and mps2-an386 firmware images"
@@ -29,6 +30,9 @@ test: setup
 
 demo: setup
 	$(PY) -m navhd_bringup demo --viz
+
+demo-hil: setup
+	$(PY) -m navhd_bringup demo-hil
 
 bench: setup
 	@bash scripts/bench.sh
