@@ -73,6 +73,9 @@ class MicrobotEnv(gym.Env):
         **overrides: Any,
     ) -> None:
         self.config = get_profile(profile, **overrides)
+        if self.config.extras.get("randomize"):
+            raise ValueError(f"profile {self.config.name!r} draws a world per episode and runs "
+                             "only in the vector env (VectorMicrobotEnv)")
         cfg = self.config
         self.layout = layout or default_layout(cfg.robot_length, cfg.robot_width)
         if not isinstance(self.layout, SensorLayout):

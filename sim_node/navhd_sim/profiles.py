@@ -1,4 +1,6 @@
-"""Named parameter sets of the simulated world: `nominal` (clean) and `field` (the zero-shot test).
+"""Named parameter sets of the simulated world: `nominal` (clean), `field` (the zero-shot test),
+`randomized` (domain randomization, navhd_sim.randomize) and the held-out test worlds
+`heldout-*` (docs/ROBUST.md).
 
 The robot (chosen, not measured on a real kit; its values live in `navhd.robot`, which the robot
 side shares):
@@ -241,7 +243,43 @@ FIELD = dataclasses.replace(
     lead_time=0.6,
 )
 
-PROFILES: dict[str, SimConfig] = {"nominal": NOMINAL, "field": FIELD}
+RANDOMIZED = dataclasses.replace(NOMINAL, name="randomized", extras={"randomize": True})
+"""Domain randomization (vector env only): each episode draws its arena, pillars, sonar noise,
+latency, motor gains and chaser behaviour from the ranges in `navhd_sim.randomize`; the other
+fields are nominal's."""
+
+# Held-out test worlds (docs/ROBUST.md), fixed before any tuning of the robust recipe: never
+# trained on, never used to select a checkpoint; tested with seeds from
+# navhd_bringup.experiments.schema.TEST_SEED_BASE. Each leaves the randomization ranges on
+# purpose in the fields named in its comment.
+_FIELD_NOISE = {"range_noise_std": 0.02, "range_noise_rel": 0.01, "range_quantum": 0.0254}
+HELDOUT = {
+    # a larger hall with more pillars (arena and pillar count above the training ranges)
+    "heldout-wide": dataclasses.replace(
+        NOMINAL, name="heldout-wide", arena_width=3.5, arena_height=3.5, num_static=4,
+        **_FIELD_NOISE, missed_echo_prob=0.06, spurious_prob=0.03, control_latency=1,
+        left_gain=0.95, walk_speed=0.12, chase_speed=0.18, lead_time=0.4),
+    # a narrow room, two frames of latency, a weak right motor (arena below the ranges)
+    "heldout-tight": dataclasses.replace(
+        NOMINAL, name="heldout-tight", arena_width=2.0, arena_height=2.4, num_static=1,
+        range_noise_std=0.03, range_noise_rel=0.015, missed_echo_prob=0.08,
+        spurious_prob=0.02, control_latency=2, right_gain=0.87, walk_speed=0.1,
+        chase_speed=0.17, lead_time=0.8),
+    # a chaser faster than the robot's 0.2 m/s, leading hard (chase speed above the ranges)
+    "heldout-fast": dataclasses.replace(
+        NOMINAL, name="heldout-fast", num_static=2, **_FIELD_NOISE, missed_echo_prob=0.05,
+        spurious_prob=0.02, control_latency=1, left_gain=0.9, walk_speed=0.15,
+        chase_speed=0.24, lead_time=0.6, pause_prob=0.05),
+    # two chasers (training always has one), otherwise inside the ranges
+    "heldout-crowd": dataclasses.replace(
+        NOMINAL, name="heldout-crowd", arena_width=2.9, arena_height=2.9, num_static=1,
+        num_chasers=2, **_FIELD_NOISE, missed_echo_prob=0.04, spurious_prob=0.02,
+        control_latency=1, right_gain=0.93, chase_speed=0.16, lead_time=0.3),
+}
+
+PROFILES: dict[str, SimConfig] = {"nominal": NOMINAL, "field": FIELD, "randomized": RANDOMIZED,
+                                  **HELDOUT}
+"""Every named profile; `randomized` runs only in the vector env."""
 
 
 def get_profile(name: str | SimConfig = "nominal", **overrides) -> SimConfig:

@@ -12,6 +12,10 @@ pymunk single env agrees with them to 1e-6 m until a contact, and within stated 
 Randomness: one Generator for all N worlds, from `reset(seed=...)`. Sub-env i is therefore not
 the single env seeded with seed + i; the whole batch is reproducible from its seed.
 
+Domain randomization: a profile whose extras carry "randomize" (`randomized`) runs
+`randomize.RandomizedWorlds`, a world per sub-env whose parameters are drawn anew at each of its
+resets from the same Generator.
+
 Autoreset: Gymnasium's NEXT_STEP mode: the step after a sub-env ends resets it (its action is
 ignored; reward 0, terminated = truncated = False) and returns the first observation.
 """
@@ -28,6 +32,7 @@ from gymnasium.vector.utils import batch_space
 from navhd.layout import SensorLayout, default_layout
 
 from .profiles import SimConfig, get_profile
+from .randomize import RandomizedWorlds
 from .world import OneWorld, Worlds
 
 # infos' keys; each also comes with its "_key" mask.
@@ -73,8 +78,13 @@ class VectorMicrobotEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         # One world steps in plain floats (OneWorld: the same rules, ~3x faster at n = 1).
-        self.worlds = OneWorld(cfg, self.layout) if num_envs == 1 else Worlds(
-            cfg, self.layout, num_envs)
+        self.worlds: Worlds | RandomizedWorlds
+        if cfg.extras.get("randomize"):  # a world per sub-env, new parameters each episode
+            self.worlds = RandomizedWorlds(cfg, self.layout, num_envs)
+        elif num_envs == 1:
+            self.worlds = OneWorld(cfg, self.layout)
+        else:
+            self.worlds = Worlds(cfg, self.layout, num_envs)
         self._rng = np.random.default_rng(seed)
         self._np_random_seed = seed
         self._needs_reset = np.zeros(num_envs, dtype=bool)

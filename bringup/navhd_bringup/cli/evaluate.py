@@ -1,6 +1,7 @@
 """`navhd eval`: greedy test episodes of a checkpoint in the simulator; prints one JSON object.
 
-`--policy random|demonstrator` evaluates a baseline instead, in the same episodes (same seed).
+`--policy random|demonstrator|oracle` evaluates a baseline instead, in the same episodes (same
+seed); the oracle (navhd_sim.oracle) sees the full state and searches ahead: the ceiling.
 """
 from __future__ import annotations
 
@@ -18,8 +19,15 @@ from navhd_bringup.cli.envs import SIM, make_vector_env
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     which = parser.add_mutually_exclusive_group(required=True)
     which.add_argument("--model", type=Path, help="checkpoint (DIR/model.pt)")
-    which.add_argument("--policy", choices=["random", "demonstrator"],
-                       help="a baseline: uniform random actions, or the scripted demonstrator")
+    which.add_argument("--policy", choices=["random", "demonstrator", "oracle"],
+                       help="a baseline: uniform random actions, the scripted demonstrator, or "
+                            "the full-state search oracle (the ceiling)")
+    parser.add_argument("--oracle-horizon", type=int, default=20, metavar="STEPS",
+                        help="oracle: steps looked ahead")
+    parser.add_argument("--oracle-samples", type=int, default=3, metavar="K",
+                        help="oracle: sampled chaser continuations per plan")
+    parser.add_argument("--oracle-aggregate", choices=["mean", "worst"], default="worst",
+                        help="oracle: a plan's value over its samples")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--profile", default="nominal", help="simulator profile")
     parser.add_argument("--seed", type=int, default=0)
@@ -70,12 +78,31 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_baseline(args: argparse.Namespace) -> int:
+    import time
+
     import numpy as np
 
     from navhd_bringup.cli.envs import make_demonstrator
 
-    env = make_vector_env(args.episodes, args.seed, env=args.env, profile=args.profile)
-    if args.policy == "random":
+    try:
+        env = make_vector_env(args.episodes, args.seed, env=args.env, profile=args.profile)
+    except (KeyError, ValueError) as exc:
+        print(f"navhd eval: {exc}", file=sys.stderr)
+        return 2
+    extra = {}
+    if args.policy == "oracle":
+        from navhd_sim.oracle import Oracle
+
+        try:
+            oracle = Oracle(env, horizon=args.oracle_horizon, samples=args.oracle_samples,
+                            aggregate=args.oracle_aggregate, seed=args.seed)
+        except ValueError as exc:
+            print(f"navhd eval: {exc}", file=sys.stderr)
+            return 2
+        act = oracle.act_batch
+        extra = {"oracle": {"horizon": args.oracle_horizon, "samples": args.oracle_samples,
+                            "aggregate": args.oracle_aggregate}}
+    elif args.policy == "random":
         rng = np.random.default_rng(args.seed)
         k = env.single_action_space.n
 
@@ -83,8 +110,13 @@ def run_baseline(args: argparse.Namespace) -> int:
             return rng.integers(0, k, size=len(obs))
     else:
         act = make_demonstrator(args.env).act_batch
+    t0 = time.perf_counter()
     stats = evaluate(act, env, args.episodes, seed=args.seed)
+    wall = time.perf_counter() - t0
     env.close()
+    # per env step, all episodes' worlds stepped (and planned for) together, the env included
+    per_step_ms = 1000.0 * wall / max(stats["length_mean"] * stats["episodes"], 1.0)
     print(json.dumps({"model": args.policy, "checkpoint": None, "profile": args.profile,
-                      "seed": args.seed, **stats}))
+                      "seed": args.seed, **stats, **extra, "wall_s": round(wall, 3),
+                      "wall_ms_per_step": round(per_step_ms, 4)}))
     return 0
