@@ -65,6 +65,7 @@ def test_the_short_demo_hil_writes_the_demo_outputs_and_the_firmware_figures(tmp
     assert 20 <= fw["answered"] <= fw["frames"], fw
     assert fw["model_versions"] == [1]  # the model linked in the image
     assert fw["other_actions"] == 0  # nothing but the firmware drove
+    assert fw["stale_stops"] == 0  # the link stayed up: no fail-safe STOP of the bridge
     assert fw["reference_mismatches"] == 0  # bit for bit the integer reference's decisions
     assert fw["agreement_with_float"] >= 0.9, fw
 

@@ -109,8 +109,15 @@ def run(args: argparse.Namespace) -> int:
           f"firmware under QEMU at x{args.time_scale} sim speed, recording {bag}", flush=True)
     with Qemu(image, extra_args=ICOUNT) as qemu:
         overrides = node_overrides(qemu.url, from_blob(blob).d, bag, args)
+        # sim_node as the `sim` scenario ships it, plus the bridge and the recorder; no
+        # policy_node: the firmware decides
         runner = Runner("sim", args.namespace, overrides, extra=(BRIDGE, RECORDER))
         status = runner.run(args.duration)
+        qemu_died = qemu.exit_code()
+    if qemu_died is not None:
+        print(f"navhd demo-hil: QEMU exited with status {qemu_died} during the run: the "
+              "figures would be of a dead firmware", file=sys.stderr)
+        return 1
     if status != 0:
         print("navhd demo-hil: a node failed (see its [name] lines above)", file=sys.stderr)
         return status
