@@ -2,11 +2,20 @@
 # The whole suite: lint (ruff, mypy on the core), pytest over every package, then the firmware's
 # host tests through ctest.
 # Runs every step even when one fails, and exits non-zero if any did.
+# pytest runs on NAVHD_TEST_WORKERS processes (pytest-xdist; default 2, the cores: most tests wait
+# on child processes, so two at a time keep both cores busy; 0 runs in this one process).
+# Work stealing balances the long DDS and QEMU tests between the workers; each worker has its
+# own ROS domain (conftest.py).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 status=0
 bash scripts/lint.sh || status=1
-.venv/bin/python -m pytest -q "$@" || status=1
+workers="${NAVHD_TEST_WORKERS:-2}"
+parallel=()
+if [[ "$workers" != 0 ]]; then
+  parallel=(-n "$workers" --dist worksteal)
+fi
+.venv/bin/python -m pytest -q "${parallel[@]}" "$@" || status=1
 if [[ -x scripts/firmware.sh ]]; then
   bash scripts/firmware.sh host-test || status=1
 fi
