@@ -15,3 +15,7 @@ stages:
     minutes: 6.0
     dataset_seed: 0
     eval_episodes: 10
+    # The 8:2 split by whole stretches of time (10 blocks of ~36 s, 2 held out; validation the
+    # same way inside the rest): at 5 Hz neighbouring frames are near copies, and a random-frame
+    # split tests on the twins of trained frames (0.80 vs 0.73 test accuracy at 8 sensors).
+    set: {split_blocks: 10}
