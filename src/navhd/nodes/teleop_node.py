@@ -26,18 +26,16 @@ import time
 import tty
 
 import rclpy
-from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from visualization_msgs.msg import MarkerArray
 
 from navhd.actions import ACTION_NAMES
 from navhd.ros import interface as ri
-from navhd.ros import scene as rs
 from navhd.ros.params import Param, ParameterError, declare
-from navhd.scene import SceneState, planar_yaw
+from navhd.ros.scene_feed import SceneFeed
+from navhd.scene import SceneState
 from navhd.teleop_screen import KEY_HELP, AnsiScreen, LogTail, TeleopStatus, screen_lines
-from navhd_msgs.msg import Action, RangeArray, SensorLayout, Transition
+from navhd_msgs.msg import Action
 
 QUIT = -1
 KEYS = {
@@ -126,13 +124,7 @@ class TeleopNode(Node):
         self.scene = SceneState()
         self.log_tail = LogTail(self.log_file) if self.log_file else None
         self.last_repaint = 0.0
-        self.create_subscription(Odometry, ri.ODOM, self.on_odom, ri.STATUS_QOS)
-        self.create_subscription(SensorLayout, ri.SENSOR_LAYOUT, self.on_layout, ri.LATCHED_QOS)
-        self.create_subscription(RangeArray, ri.RANGE_ARRAY, self.on_ranges, ri.SENSOR_QOS)
-        self.create_subscription(Transition, ri.TRANSITION, self.on_transition,
-                                 ri.TRANSITION_QOS)
-        self.create_subscription(MarkerArray, rs.WORLD_MARKERS, self.on_world, ri.LATCHED_QOS)
-        self.create_subscription(MarkerArray, rs.CHASER_MARKERS, self.on_chasers, ri.STATUS_QOS)
+        self.feed = SceneFeed(self, self.scene)  # the same topics as viz_node's view
         self.create_timer(REDRAW_S, self.redraw)
 
     def poll_keys(self) -> None:
@@ -152,35 +144,6 @@ class TeleopNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub.publish(msg)
         self.sent += 1
-
-    # --- topics -> teleop's view (as viz_node fills its scene) --------------------------------
-    def on_odom(self, msg: Odometry) -> None:
-        p = msg.pose.pose
-        self.scene.pose = (p.position.x, p.position.y,
-                           planar_yaw(p.orientation.z, p.orientation.w))
-
-    def on_layout(self, msg: SensorLayout) -> None:
-        try:
-            self.scene.layout = ri.layout_from_msg(msg)
-        except ValueError:  # the view draws no echoes; driving is unaffected
-            self.scene.layout = None
-
-    def on_ranges(self, msg: RangeArray) -> None:
-        self.scene.ranges = list(msg.ranges)
-
-    def on_transition(self, msg: Transition) -> None:
-        self.scene.counters.add(int(msg.episode), int(msg.step), float(msg.reward),
-                                bool(msg.terminated), bool(msg.truncated))
-
-    def on_world(self, msg: MarkerArray) -> None:
-        arena = rs.arena_of(msg)
-        if arena is not None:
-            self.scene.arena, self.scene.walls = arena
-        self.scene.obstacles = rs.discs_of(msg, "obstacles")
-        self.scene.footprint = rs.footprint_of(msg) or self.scene.footprint
-
-    def on_chasers(self, msg: MarkerArray) -> None:
-        self.scene.chasers = rs.discs_of(msg, "chasers")
 
     def redraw(self) -> None:
         assert self.screen is not None

@@ -11,17 +11,14 @@ from __future__ import annotations
 
 import foxglove
 from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
-from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.time import Time
-from visualization_msgs.msg import MarkerArray
 
 from navhd import foxglove_scene as fs
 from navhd.ros import interface as ri
-from navhd.ros import scene as rs
 from navhd.ros.params import Param, declare
-from navhd.scene import SceneState, planar_yaw
-from navhd_msgs.msg import Action, RangeArray, SensorLayout, Transition
+from navhd.ros.scene_feed import SceneFeed, stamp_ns
+from navhd.scene import SceneState
+from navhd_msgs.msg import Action, Transition
 
 PARAMS = (
     Param("host", "127.0.0.1", "address the WebSocket server listens on"),
@@ -29,10 +26,6 @@ PARAMS = (
     Param("rate", 20.0, "Hz at which the scene is sent while it changes", low=0.0,
           low_exclusive=True),
 )
-
-
-def stamp_ns(header) -> int:
-    return Time.from_msg(header.stamp).nanoseconds
 
 
 class VizNode(Node):
@@ -49,38 +42,16 @@ class VizNode(Node):
         self.tf_channel = FrameTransformsChannel("/tf")
         self.action_channel = foxglove.Channel("/action", schema=fs.ACTION_SCHEMA)
         self.counters_channel = foxglove.Channel("/counters", schema=fs.COUNTERS_SCHEMA)
-        self.create_subscription(Odometry, ri.ODOM, self.on_odom, ri.STATUS_QOS)
-        self.create_subscription(SensorLayout, ri.SENSOR_LAYOUT, self.on_layout, ri.LATCHED_QOS)
-        self.create_subscription(RangeArray, ri.RANGE_ARRAY, self.on_ranges, ri.SENSOR_QOS)
+        self.feed = SceneFeed(self, self.scene, on_change=self.on_change,
+                              on_transition=self.on_transition, on_bad_layout=self.on_bad_layout)
         self.create_subscription(Action, ri.ACTION, self.on_action, ri.COMMAND_QOS)
-        self.create_subscription(Transition, ri.TRANSITION, self.on_transition,
-                                 ri.TRANSITION_QOS)
-        self.create_subscription(MarkerArray, rs.WORLD_MARKERS, self.on_world, ri.LATCHED_QOS)
-        self.create_subscription(MarkerArray, rs.CHASER_MARKERS, self.on_chasers, ri.STATUS_QOS)
         self.create_timer(1.0 / p["rate"], self.send_scene)
         self.url = f"ws://{p['host']}:{self.server.port}"
         self.get_logger().info(
             f"live view at {self.url}: in Foxglove, Open connection > Foxglove WebSocket > "
             f"{self.url}; layout bringup/foxglove/navhd.json")
 
-    # --- topics -> the scene ----------------------------------------------------------------
-    def on_odom(self, msg: Odometry) -> None:
-        p = msg.pose.pose
-        self.scene.pose = (p.position.x, p.position.y,
-                           planar_yaw(p.orientation.z, p.orientation.w))
-        self.scene.pose_stamp_ns = stamp_ns(msg.header)
-        self.changed = True
-
-    def on_layout(self, msg: SensorLayout) -> None:
-        try:
-            self.scene.layout = ri.layout_from_msg(msg)
-        except ValueError as exc:
-            self.get_logger().warning(f"ignoring a bad sensor_layout: {exc}")
-
-    def on_ranges(self, msg: RangeArray) -> None:
-        self.scene.ranges = list(msg.ranges)
-        self.changed = True
-
+    # --- topics -> the scene (SceneFeed) and the action channel ---------------------------
     def on_action(self, msg: Action) -> None:
         if msg.action >= Action.NUM_ACTIONS:
             return
@@ -89,23 +60,13 @@ class VizNode(Node):
                                 log_time=stamp_ns(msg.header))
 
     def on_transition(self, msg: Transition) -> None:
-        self.scene.counters.add(int(msg.episode), int(msg.step), float(msg.reward),
-                                bool(msg.terminated), bool(msg.truncated))
         self.counters_channel.log(self.scene.counters.to_dict(), log_time=stamp_ns(msg.header))
 
-    def on_world(self, msg: MarkerArray) -> None:
-        arena = rs.arena_of(msg)
-        if arena is not None:
-            self.scene.arena, self.scene.walls = arena
-        self.scene.obstacles = rs.discs_of(msg, "obstacles")
-        self.scene.footprint = rs.footprint_of(msg) or self.scene.footprint
+    def on_change(self) -> None:
         self.changed = True
 
-    def on_chasers(self, msg: MarkerArray) -> None:
-        self.scene.chasers = rs.discs_of(msg, "chasers")
-        if msg.markers:
-            self.scene.chasers_stamp_ns = stamp_ns(msg.markers[0].header)
-        self.changed = True
+    def on_bad_layout(self, exc: ValueError) -> None:
+        self.get_logger().warning(f"ignoring a bad sensor_layout: {exc}")
 
     # --- the scene -> Foxglove ----------------------------------------------------------------
     def send_scene(self) -> None:
