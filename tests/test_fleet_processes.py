@@ -98,6 +98,9 @@ def test_three_actors_feed_one_learner_and_all_take_its_signed_models(fleet):
         assert _stats(fleet, n)["model_version"] < 4_000_000_000
 
 
+STOPPED_PUTS = 15_000  # per actor while the learner is stopped
+
+
 def test_a_stopped_learner_never_stops_the_actors_and_an_actor_rejoins(fleet):
     names = fleet.actor_names()
     wait_for(lambda: all(_stats(fleet, n).get("model_version", 0) >= 1 for n in names),
@@ -106,8 +109,10 @@ def test_a_stopped_learner_never_stops_the_actors_and_an_actor_rejoins(fleet):
     learner.send_signal(signal.SIGSTOP)  # the slowest learner there is
     try:
         before = {n: _stats(fleet, n)["transitions"] for n in names}
-        # each actor keeps stepping: thousands of transitions put while nobody reads them
-        wait_for(lambda: all(_stats(fleet, n)["transitions"] > before[n] + 2000
+        # each actor keeps stepping: tens of thousands of transitions put while nobody reads
+        # them, more than the router's and the sockets' buffers hold (2,000 each did not
+        # overflow them in one run: nothing was lost, so nothing was counted)
+        wait_for(lambda: all(_stats(fleet, n)["transitions"] > before[n] + STOPPED_PUTS
                              for n in names), 120, "actors stepping past a stopped learner",
                  fleet)
     finally:
@@ -115,8 +120,9 @@ def test_a_stopped_learner_never_stops_the_actors_and_an_actor_rejoins(fleet):
     received = _stats(fleet, LEARNER)["inbox"]["received"]
     wait_for(lambda: _stats(fleet, LEARNER)["inbox"]["received"] > received + 1000, 120,
              "the learner receiving again", fleet)
+
     inbox = _stats(fleet, LEARNER)["inbox"]
-    assert inbox["lost"] + inbox["overflow"] > 0  # what it missed is counted, not hidden
+    assert inbox["lost"] + inbox["overflow"] > 0, inbox  # what it missed is counted, not hidden
 
     # actor1 crashes and comes back: a new incarnation, with the current model from the get.
     old = _stats(fleet, "actor1")

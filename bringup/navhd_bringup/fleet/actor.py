@@ -308,11 +308,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: actor: {exc}")
         return 2
-    stop = stop_on_signals()
-    if args.seconds > 0:
-        timer = threading.Timer(args.seconds, stop.set)
-        timer.daemon = True  # a process that ends first must not wait for it
-        timer.start()
+    stop = stop_on_signals(args.seconds)
     try:
         session = open_session(config)
     except ConnectionError as exc:

@@ -235,11 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     fields = {k: v for k, v in vars(args).items()
               if k in LearnerSettings.__dataclass_fields__}
     settings = LearnerSettings(**fields)
-    stop = stop_on_signals()
-    if args.seconds > 0:
-        timer = threading.Timer(args.seconds, stop.set)
-        timer.daemon = True  # a process that ends first must not wait for it
-        timer.start()
+    stop = stop_on_signals(args.seconds)
     try:
         session = open_session(config)
     except ConnectionError as exc:

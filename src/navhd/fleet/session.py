@@ -74,9 +74,14 @@ class DroppingPublisher:
         self._pub.undeclare()
 
 
-def stop_on_signals() -> threading.Event:
-    """An Event set by SIGINT or SIGTERM: the loops end between steps and write their stats."""
+def stop_on_signals(seconds: float = 0.0) -> threading.Event:
+    """An Event set by SIGINT or SIGTERM, or after `seconds` when > 0: the loops end between
+    steps and write their stats."""
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    if seconds > 0:
+        timer = threading.Timer(seconds, stop.set)
+        timer.daemon = True  # a process that ends first must not wait for it
+        timer.start()
     return stop
