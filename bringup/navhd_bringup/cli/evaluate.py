@@ -114,9 +114,10 @@ def run_baseline(args: argparse.Namespace) -> int:
     stats = evaluate(act, env, args.episodes, seed=args.seed)
     wall = time.perf_counter() - t0
     env.close()
-    # per env step, all episodes' worlds stepped (and planned for) together, the env included
-    per_step_ms = 1000.0 * wall / max(stats["length_mean"] * stats["episodes"], 1.0)
+    if args.policy == "oracle":  # its cost; the other baselines' output stays deterministic
+        # per env step, all episodes' worlds stepped (and planned for) together, env included
+        per_step_ms = 1000.0 * wall / max(stats["length_mean"] * stats["episodes"], 1.0)
+        extra.update(wall_s=round(wall, 3), wall_ms_per_step=round(per_step_ms, 4))
     print(json.dumps({"model": args.policy, "checkpoint": None, "profile": args.profile,
-                      "seed": args.seed, **stats, **extra, "wall_s": round(wall, 3),
-                      "wall_ms_per_step": round(per_step_ms, 4)}))
+                      "seed": args.seed, **stats, **extra}))
     return 0

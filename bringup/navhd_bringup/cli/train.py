@@ -1,7 +1,9 @@
 """`navhd train`: imitation or Double DQN, with metrics, checkpoints and resume.
 
 Writes into --out: config.yaml (every setting and the seed), metrics.csv (one row per
-evaluation), model.pt (checkpoint, rewritten atomically at every evaluation), tb/ (TensorBoard).
+evaluation), model.pt (checkpoint, rewritten atomically at every evaluation), tb/ (TensorBoard);
+with a recipe that selects (`--recipe robust`, navhd_bringup.recipes), best.pt and best.json (the
+checkpoint the pre-declared rule picks, and why).
 `navhd train --resume DIR` continues a DQN run from its last checkpoint (e.g. after kill -9):
 metrics rows written after that checkpoint are dropped and the run goes on appending.
 """
@@ -25,6 +27,7 @@ from navhd.learn.evaluate import evaluate
 from navhd.learn.imitation import ImitationConfig, ImitationTrainer
 from navhd.models import MODELS, build
 from navhd_bringup.cli.envs import SIM, make_demonstrator, make_vector_env, sim_layout
+from navhd_bringup.recipes import RECIPES, SELECTION_RULE, get_recipe
 
 DEFAULT_EPISODES = 1000
 DQN_COLUMNS = ["episode", "env_steps", "updates", "wall_s", "eval_reward_mean", "eval_reward_std",
@@ -53,7 +56,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="KEY=VALUE",
                         help="override a hyperparameter (trainer or model), e.g. lr=3e-4, n=512")
     parser.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR")
-    parser.add_argument("--profile", default="nominal", help="simulator profile")
+    parser.add_argument("--recipe", choices=sorted(RECIPES), default="paper",
+                        help="DQN settings as a set (navhd_bringup.recipes, docs/ROBUST.md): "
+                             "paper (default, Table III in nominal) or robust (domain "
+                             "randomization, validation worlds, best.pt)")
+    parser.add_argument("--profile", default=None,
+                        help="simulator profile (default: the recipe's; nominal for paper)")
     parser.add_argument("--eval-every", type=int, default=100, metavar="E",
                         help="evaluate every E training episodes")
     parser.add_argument("--eval-episodes", type=int, default=10)
@@ -153,16 +161,25 @@ def run(args: argparse.Namespace) -> int:
         overrides = parse_overrides(args.overrides)
         trainer_cls = DQNConfig if args.algo == "dqn" else ImitationConfig
         trainer_settings, model_hyper = split_overrides(overrides, trainer_cls)
+        recipe = get_recipe(args.recipe)
+        if args.algo != "dqn" and args.recipe != "paper":
+            raise ValueError(f"--recipe {args.recipe} is a DQN recipe")
+        if args.algo == "dqn":
+            trainer_settings = {**recipe.trainer, **trainer_settings}  # --set wins
         trainer_cfg = trainer_cls.from_dict(trainer_settings)
+        profile = recipe.profile if args.profile is None else args.profile
         cfg = {
             "algo": args.algo, "model": args.model,
             "episodes": DEFAULT_EPISODES if args.episodes is None else args.episodes,
             "seed": args.seed,
-            "sensors": args.sensors, "profile": args.profile, "env": args.env,
+            "sensors": args.sensors, "profile": profile, "env": args.env,
             "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
             "data": [str(p) for p in args.data], "trainer": trainer_cfg.to_dict(),
             "model_hyper": model_hyper, "resumes": 0,
         }
+        if args.algo == "dqn":
+            cfg.update(recipe=recipe.name, recipe_settings=recipe.to_dict(),
+                       eval_profile=recipe.eval_profile or profile)
         args.out.mkdir(parents=True, exist_ok=True)
         if (args.out / "model.pt").exists():
             print(f"navhd train: {args.out} already holds a run; use --resume {args.out} or "
@@ -194,7 +211,9 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
                           profile=cfg["profile"], layout=layout)
     layout = getattr(env, "layout", layout)  # the sim's default layout when --sensors is unset
     eval_env = make_vector_env(cfg["eval_episodes"], seed + 10_000, env=cfg["env"],
-                               profile=cfg["profile"], layout=layout)
+                               profile=cfg.get("eval_profile", cfg["profile"]), layout=layout)
+    select = bool(cfg.get("recipe_settings", {}).get("select_best"))
+    best = _read_best(out) if select and ckpt is not None else None
     d = int(env.single_observation_space.shape[0])
     k = int(env.single_action_space.n)
     if ckpt is None:
@@ -231,6 +250,7 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
                         trainer_state=state, extra={"config": cfg})
 
     def on_eval() -> None:
+        nonlocal best
         stats = evaluate(lambda o: trainer.act(o, 0.0), eval_env, cfg["eval_episodes"],
                          seed=seed + 10_000, history=history)
         row = {
@@ -246,6 +266,8 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
         for key in ("eval_reward_mean", "eval_distance_mean", "epsilon"):
             tb.add_scalar(key, row[key], trainer.episodes)
         save()
+        if select and (best is None or row["eval_distance_mean"] > best["eval_distance_mean"]):
+            best = _keep_best(out, row)
         bar.set_postfix(eval_reward=f"{stats['reward_mean']:.1f}")
 
     def on_episode(stats) -> None:
@@ -268,6 +290,26 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
     env.close()
     eval_env.close()
     return 0
+
+
+def _read_best(out: Path) -> dict[str, Any] | None:
+    path = out / "best.json"
+    return json.loads(path.read_text()) if path.exists() and (out / "best.pt").exists() else None
+
+
+def _keep_best(out: Path, row: dict[str, Any]) -> dict[str, Any]:
+    """best.pt := the model.pt just written (whole, atomically), and best.json says why."""
+    import shutil
+
+    tmp = out / ".best.pt.tmp"
+    shutil.copyfile(out / "model.pt", tmp)
+    tmp.replace(out / "best.pt")
+    best = {"episode": row["episode"], "eval_distance_mean": row["eval_distance_mean"],
+            "eval_reward_mean": row["eval_reward_mean"], "rule": SELECTION_RULE}
+    tmp_json = out / ".best.json.tmp"
+    tmp_json.write_text(json.dumps(best, indent=2))
+    tmp_json.replace(out / "best.json")
+    return best
 
 
 def _last_episode(path: Path) -> int | None:

@@ -116,7 +116,8 @@ def _expand_one(plan: Plan, name: str, opts: Pass, goal: bool, owner: bool) -> l
             continue
         sources = (dqn_units if st.source == name
                    else _expand_one(plan, st.source, opts, goal, owner=False))
-        chosen = [u for u in sources if st.models is None or u.model in st.models]
+        chosen = [u for u in sources if (st.models is None or u.model in st.models)
+                  and (st.recipes is None or u.spec_stage.recipe in st.recipes)]
         if not chosen:
             raise SpecError(f"{name}: test stage {st.name!r} finds no dqn run of "
                             f"{st.source!r} for models {st.models}")

@@ -5,7 +5,8 @@ A spec names the experiment, the paper's figure it reproduces, and its stages:
 - `dqn`: Double DQN runs, one per model x seed x sensor count (`navhd train --algo dqn`);
 - `imitation`: imitation runs on the user-play dataset, models x seeds x sensor counts;
 - `test`: the final policies of the dqn runs of this experiment or another (`source`), tested for
-  `episodes` episodes in a profile, with the float model or the firmware in the loop;
+  `episodes` episodes in a profile, with the float model or the firmware in the loop, or the
+  full-state oracle (`policy: oracle`, navhd_sim.oracle) in the same episodes as the ceiling;
 - `firmware_bench`: bench/bench_firmware.py's Table IV figures.
 
 `load_spec` validates everything it can before anything runs (unknown keys, unknown models,
@@ -27,7 +28,7 @@ SPECS_DIR = Path(__file__).resolve().parents[2] / "config" / "experiments"
 DEFAULT_SENSORS = 8
 """The micro:bot's own eight sonars (navhd.layout.default_layout); other counts are rings."""
 
-POLICIES = ("float", "firmware")
+POLICIES = ("float", "firmware", "oracle")
 FIRMWARE_MODELS = ("navhd",)
 """Only NavHD runs in the app firmware (DNN and ReactHD exist only as bench images)."""
 
@@ -41,11 +42,13 @@ SMOKE_DQN_SET = {"learning_starts": 64}  # so a few updates happen inside 6 epis
 SMOKE_IMITATION_SET = {"max_epochs": 3}
 
 
-def run_id(model: str, sensors: int, seed: int) -> str:
-    """"navhd-s0" for the robot's 8 sonars, "navhd-d108-s0" for a ring of 108."""
+def run_id(model: str, sensors: int, seed: int, recipe: str = "paper") -> str:
+    """"navhd-s0" for the robot's 8 sonars, "navhd-d108-s0" for a ring of 108; a recipe other
+    than the paper's is named too: "navhd-robust-s0"."""
+    name = model if recipe == "paper" else f"{model}-{recipe}"
     if sensors == DEFAULT_SENSORS:
-        return f"{model}-s{seed}"
-    return f"{model}-d{sensors}-s{seed}"
+        return f"{name}-s{seed}"
+    return f"{name}-d{sensors}-s{seed}"
 
 
 class SpecError(ValueError):
@@ -65,6 +68,8 @@ class DQNStage:
     overrides: dict[str, Any]
     model_overrides: dict[str, dict[str, Any]]
     kind: str = "dqn"
+    recipe: str = "paper"
+    """`navhd train --recipe` (navhd_bringup.recipes); its runs' ids name it unless paper."""
 
     def settings_for(self, model: str) -> dict[str, Any]:
         """`--set` values for one model: the stage's, then the model's own on top."""
@@ -93,6 +98,9 @@ class TestStage:
     profile: str
     policy: str
     kind: str = "test"
+    recipes: tuple[str, ...] | None = None
+    """Only the source's dqn runs of these recipes (None: all); an oracle stage names one, as
+    its episodes are the same for every run of a training seed."""
     __test__ = False  # not a pytest class
 
 
@@ -188,11 +196,11 @@ _TOP_KEYS = {"name": True, "title": True, "figure": True, "stages": True, "comme
 _STAGE_KEYS: dict[str, dict[str, bool]] = {  # key -> required
     "dqn": {"kind": True, "name": False, "models": True, "seeds": True, "sensors": False,
             "episodes": True, "eval_every": True, "eval_episodes": True, "profile": False,
-            "set": False, "model_set": False},
+            "set": False, "model_set": False, "recipe": False},
     "imitation": {"kind": True, "name": False, "models": True, "seeds": True, "sensors": True,
                   "minutes": False, "dataset_seed": False, "eval_episodes": False, "set": False},
     "test": {"kind": True, "name": False, "source": False, "models": False, "episodes": True,
-             "profile": True, "policy": True},
+             "profile": True, "policy": True, "recipes": False},
     "firmware_bench": {"kind": True, "name": False, "models": False},
 }
 
@@ -230,14 +238,15 @@ def _parse_stage(raw: Any, experiment: str, where: str) -> Stage:
             if model not in models:
                 raise SpecError(f"{where}: model_set names {model!r}, not in models {models}")
             model_overrides[model] = _settings(values, f"{where}: model_set.{model}")
+        recipe = _recipe(st.get("recipe", "paper"), f"{where}: recipe")
         stage = DQNStage(
             name=name, models=models, seeds=_seeds(st["seeds"], f"{where}: seeds"),
             sensors=_sensors(st.get("sensors", [DEFAULT_SENSORS]), f"{where}: sensors"),
             episodes=_count(st["episodes"], f"{where}: episodes"),
             eval_every=_count(st["eval_every"], f"{where}: eval_every"),
             eval_episodes=_count(st["eval_episodes"], f"{where}: eval_episodes"),
-            profile=_profile(st.get("profile", "nominal"), f"{where}: profile"),
-            overrides=overrides, model_overrides=model_overrides)
+            profile=_profile(st.get("profile", recipe.profile), f"{where}: profile"),
+            overrides=overrides, model_overrides=model_overrides, recipe=recipe.name)
         for model in models:
             _check_dqn_settings(model, stage.settings_for(model), f"{where}: set ({model})")
         return stage
@@ -268,10 +277,16 @@ def _parse_stage(raw: Any, experiment: str, where: str) -> Stage:
             if models is None or any(m not in FIRMWARE_MODELS for m in models):
                 raise SpecError(f"{where}: policy firmware runs only {list(FIRMWARE_MODELS)} "
                                 "(the app firmware's model); list them under models")
+        recipes = None
+        if st.get("recipes") is not None:
+            if not isinstance(st["recipes"], list) or not st["recipes"]:
+                raise SpecError(f"{where}: recipes must be a non-empty list of recipe names")
+            recipes = tuple(_recipe(r, f"{where}: recipes").name for r in st["recipes"])
         return TestStage(name=name, source=_text(st.get("source", experiment),
                                                  f"{where}: source"),
                          models=models, episodes=_count(st["episodes"], f"{where}: episodes"),
-                         profile=_profile(st["profile"], f"{where}: profile"), policy=policy)
+                         profile=_profile(st["profile"], f"{where}: profile"), policy=policy,
+                         recipes=recipes)
     models = _models(st.get("models", ["navhd", "dnn", "reacthd"]), f"{where}: models",
                      rl_only=False)
     bench_models = ("navhd", "dnn", "reacthd")
@@ -296,7 +311,8 @@ def _check_unique(spec: Spec, where: str) -> None:
         for model in st.models:
             for sensors in st.sensors:
                 for seed in st.seeds:
-                    rid = run_id(model, sensors, seed)
+                    rid = run_id(model, sensors, seed,
+                                 st.recipe if isinstance(st, DQNStage) else "paper")
                     if rid in seen:
                         raise SpecError(f"{where}: run {rid} appears in stages {seen[rid]!r} "
                                         f"and {st.name!r}; one experiment holds each run once")
@@ -364,6 +380,14 @@ def _models(raw: Any, where: str, rl_only: bool) -> tuple[str, ...]:
     if len(set(raw)) != len(raw):
         raise SpecError(f"{where}: repeated models in {raw}")
     return tuple(raw)
+
+
+def _recipe(raw: Any, where: str) -> Any:
+    from navhd_bringup.recipes import RECIPES
+
+    if raw not in RECIPES:
+        raise SpecError(f"{where}: unknown recipe {raw!r}; known: {sorted(RECIPES)}")
+    return RECIPES[raw]
 
 
 def _profile(raw: Any, where: str) -> str:

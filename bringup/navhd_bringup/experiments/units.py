@@ -122,7 +122,7 @@ class DqnUnit(Unit):
 
     def __init__(self, experiment: str, stage: DQNStage, model: str, seed: int, sensors: int,
                  target: int, goal: int, results: Path) -> None:
-        rid = run_id(model, sensors, seed)
+        rid = run_id(model, sensors, seed, stage.recipe)
         self.dir = results / experiment / "runs" / rid
         super().__init__(experiment, stage.name, rid, self.dir / BOOK)
         self.log = self.dir / "train.log"
@@ -137,11 +137,25 @@ class DqnUnit(Unit):
 
         st = self.spec_stage
         trainer, hyper = split_overrides(st.settings_for(self.model), DQNConfig)
-        return {"algo": "dqn", "model": self.model, "seed": self.seed,
+        expected = {"algo": "dqn", "model": self.model, "seed": self.seed,
                 "sensors": None if self.sensors == DEFAULT_SENSORS else self.sensors,
                 "profile": st.profile, "eval_every": st.eval_every,
                 "eval_episodes": st.eval_episodes,
-                "trainer": DQNConfig.from_dict(trainer).to_dict(), "model_hyper": hyper}
+                "trainer": DQNConfig.from_dict({**self.recipe().trainer, **trainer}).to_dict(),
+                "model_hyper": hyper}
+        if st.recipe != "paper":  # runs from before recipes hold no key: they are the paper's
+            expected["recipe"] = st.recipe
+        return expected
+
+    def recipe(self) -> Any:
+        from navhd_bringup.recipes import get_recipe
+
+        return get_recipe(self.spec_stage.recipe)
+
+    def policy_checkpoint(self) -> Path:
+        """What the run's tests play: best.pt where its recipe selects, else the last model.pt
+        (schema.EPISODES: the rule is fixed before any test episode is seen)."""
+        return self.dir / ("best.pt" if self.recipe().select_best else "model.pt")
 
     def config(self) -> dict[str, Any] | None:
         path = self.dir / "config.yaml"
@@ -179,6 +193,7 @@ class DqnUnit(Unit):
                     "--seed", str(self.seed), *sensors_args(self.sensors),
                     "--episodes", str(self.target), "--eval-every", str(st.eval_every),
                     "--eval-episodes", str(st.eval_episodes), "--profile", st.profile,
+                    *(["--recipe", st.recipe] if st.recipe != "paper" else []),
                     *set_args(st.settings_for(self.model)), "--out", out, "--no-progress"]
         return ["-m", "navhd_bringup", "train", "--resume", out, "--episodes",
                 str(self.target), "--no-progress"]
@@ -236,7 +251,7 @@ class TestUnit(Unit):
     def command(self) -> list[str]:
         src, st = self.source, self.spec_stage
         return ["-m", "navhd_bringup.experiments.worker", "test",
-                "--checkpoint", display_path(src.dir / "model.pt"),
+                "--checkpoint", display_path(src.policy_checkpoint()),
                 "--experiment", self.experiment, "--run", src.run, "--model", src.model,
                 "--seed", str(src.seed), "--sensors", str(src.sensors),
                 "--train-episodes", str(src.last()), "--train-profile", src.spec_stage.profile,

@@ -47,8 +47,26 @@ def firmware_episodes(checkpoint: Path, profile: str, episodes: int, seed: int) 
     return list(hil.firmware_episodes(checkpoint, profile, episodes, seed))
 
 
+def oracle_episodes(checkpoint: Path, profile: str, episodes: int, seed: int) -> list:
+    """The same episodes played by the full-state search oracle (the ceiling; the checkpoint
+    is not used: the oracle is the same for every run tested with this seed)."""
+    from navhd_sim.oracle import Oracle
+
+    from navhd.learn.evaluate import run_episodes
+    from navhd_bringup.cli.envs import make_vector_env
+
+    env = make_vector_env(episodes, seed, profile=profile)
+    try:
+        return run_episodes(Oracle(env, seed=seed).act_batch, env, episodes, seed)
+    finally:
+        env.close()
+
+
+PLAYERS = {"float": float_episodes, "firmware": firmware_episodes, "oracle": oracle_episodes}
+
+
 def run_test(args: argparse.Namespace) -> int:
-    play = float_episodes if args.policy == "float" else firmware_episodes
+    play = PLAYERS[args.policy]
     stats = play(args.checkpoint, args.profile, args.episodes, args.eval_seed)
     if len(stats) != args.episodes:
         print(f"worker test: {len(stats)} episodes came back, {args.episodes} asked for",
@@ -100,7 +118,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--train-episodes", type=int, required=True)
     t.add_argument("--train-profile", required=True)
     t.add_argument("--profile", required=True, help="the profile tested in")
-    t.add_argument("--policy", choices=["float", "firmware"], required=True)
+    t.add_argument("--policy", choices=sorted(PLAYERS), required=True)
     t.add_argument("--episodes", type=int, required=True)
     t.add_argument("--eval-seed", type=int, required=True)
     t.add_argument("--out", type=Path, required=True)

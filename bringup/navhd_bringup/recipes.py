@@ -1,0 +1,58 @@
+"""Training recipes for `navhd train --recipe NAME` (docs/ROBUST.md).
+
+- `paper` (the default): the paper's settings, exactly what `navhd train` did before recipes:
+  Table III's hyperparameters (DQNConfig's defaults), trained and validated in `--profile`
+  (default nominal), the last checkpoint is the run's policy.
+- `robust`: domain randomization (profile `randomized`, navhd_sim.randomize), validation on
+  randomized worlds of the validation seeds (seed + 10_000: never a training or a test seed,
+  never a held-out profile), and evaluation-based checkpoint selection: `best.pt` beside
+  `model.pt`, by SELECTION_RULE, declared here before any run.
+
+A recipe sets defaults: `--profile` and `--set` on the command line still win (and the run's
+config.yaml records the recipe, its settings and what was overridden).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+SELECTION_RULE = ("best.pt = the evaluation with the highest eval_distance_mean on the "
+                  "validation worlds (ties: the earlier one), episode 0 included")
+"""The pre-declared checkpoint selection rule of recipes with select_best."""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str
+    profile: str
+    """Training profile unless --profile is given."""
+    eval_profile: str | None
+    """Validation profile (in-training evaluations, best.pt); None = the training profile."""
+    trainer: dict[str, Any] = field(default_factory=dict)
+    """DQNConfig settings on top of the defaults (under --set)."""
+    select_best: bool = False
+    """Keep best.pt by SELECTION_RULE."""
+    doc: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        if self.select_best:
+            out["selection_rule"] = SELECTION_RULE
+        return out
+
+
+RECIPES: dict[str, Recipe] = {
+    "paper": Recipe(
+        name="paper", profile="nominal", eval_profile=None,
+        doc="the paper's Table III settings in the nominal world; the last checkpoint"),
+    "robust": Recipe(
+        name="robust", profile="randomized", eval_profile="randomized", select_best=True,
+        doc="domain randomization, validation on randomized worlds of validation seeds, "
+            "best.pt by the pre-declared rule"),
+}
+
+
+def get_recipe(name: str) -> Recipe:
+    if name not in RECIPES:
+        raise ValueError(f"unknown recipe {name!r}; known: {sorted(RECIPES)}")
+    return RECIPES[name]
