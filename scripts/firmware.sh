@@ -40,11 +40,16 @@ build)
     "$PY" -m navhd.export.bench_models build/firmware-bench-models
     for board in nrf52833 mps2-an386; do
         dir=build/firmware-${board%%-*}
-        cmake -S firmware -B "$dir" "${GEN[@]}" \
-            -DCMAKE_TOOLCHAIN_FILE="$PWD/firmware/cmake/arm-none-eabi.cmake" \
-            -DNAVHD_BOARD="$board" -DNAVHD_BENCH_MODEL_DIR="$PWD/build/firmware-bench-models" \
-            >/dev/null
-        cmake --build "$dir"
+        mkdir -p build
+        # the lock navhd_bringup.qemu.build_image takes: one build of a board folder at a time
+        (
+            flock 9
+            cmake -S firmware -B "$dir" "${GEN[@]}" \
+                -DCMAKE_TOOLCHAIN_FILE="$PWD/firmware/cmake/arm-none-eabi.cmake" \
+                -DNAVHD_BOARD="$board" -DNAVHD_BENCH_MODEL_DIR="$PWD/build/firmware-bench-models" \
+                >/dev/null
+            cmake --build "$dir"
+        ) 9>>"build/.firmware-$board.lock"
     done
     echo "== size report (arm-none-eabi-size) =="
     size_line "nrf52833 navhd_fw.elf" build/firmware-nrf52833/navhd_fw.elf
