@@ -212,7 +212,10 @@ def test_navhd_record_teleop_drives_the_sim_and_records_it(tmp_path):
             assert "0" in picture  # a chaser
             assert "sonar: " in "\n".join(lines) and "no frame yet" not in "\n".join(lines)
             header = next(i for i, line in enumerate(lines) if line.startswith("-- node logs: "))
-            assert header > walls[1] and str(log_file) in lines[header]
+            # the header names the log file (a rule of dashes after it), cut at the screen's
+            # width when the path is long (a pytest-xdist worker's tmp path is)
+            wanted = f"-- node logs: {log_file}"[:cols]
+            assert header > walls[1] and lines[header].startswith(wanted), lines[header]
         raw = shown()
         # the nodes' lines reach the terminal only through the view's log region (each drawn at
         # a position), never as scrolling text

@@ -16,7 +16,10 @@ def test_demonstrator_outlasts_random_in_the_same_episodes():
     demo = navhd_eval("--policy", "demonstrator", "--episodes", "8", "--seed", "5")
     assert random["episodes"] == demo["episodes"] == 8
     assert demo["length_mean"] > 2 * random["length_mean"], (demo, random)
-    assert navhd_eval("--policy", "random", "--episodes", "8", "--seed", "5") == random
+    again = navhd_eval("--policy", "random", "--episodes", "8", "--seed", "5")
+    timing = ("wall_s", "wall_ms_per_step")  # how long it took: the one thing a seed does not fix
+    assert {k: v for k, v in again.items() if k not in timing} == {
+        k: v for k, v in random.items() if k not in timing}
 
 
 def test_model_and_policy_are_exclusive():

@@ -18,6 +18,7 @@ def sample_messages() -> dict[str, object]:
 
     from navhd_msgs.msg import (
         Action,
+        DriveMode,
         Hello,
         ModelChunk,
         ModelUpdate,
@@ -109,6 +110,7 @@ def sample_messages() -> dict[str, object]:
             num_sensors=8,
             num_actions=Action.NUM_ACTIONS,
         ),
+        "navhd_msgs/msg/DriveMode": DriveMode(mode=DriveMode.HOST),
     }
 
 

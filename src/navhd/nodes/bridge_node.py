@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -178,13 +179,13 @@ class BridgeNode(Node):
                 reconnect_max=p["reconnect_max"],
             ),
             LinkEvents(
-                on_up=self.on_link_up,
-                on_down=self.on_link_down,
-                on_hello=self.on_hello,
-                on_range_array=self.on_fw_range_array,
-                on_action=self.on_fw_action,
-                on_telemetry=self.on_fw_telemetry,
-                on_drive_mode=self.on_fw_drive_mode,
+                on_up=self._while_up(self.on_link_up),
+                on_down=self._while_up(self.on_link_down),
+                on_hello=self._while_up(self.on_hello),
+                on_range_array=self._while_up(self.on_fw_range_array),
+                on_action=self._while_up(self.on_fw_action),
+                on_telemetry=self._while_up(self.on_fw_telemetry),
+                on_drive_mode=self._while_up(self.on_fw_drive_mode),
             ),
             clock=lambda: cv.from_time(self.get_clock().now().to_msg()),
         )
@@ -572,6 +573,19 @@ class BridgeNode(Node):
         self.get_logger().warning(
             f"so far: model updates refused: {causes}; bad zenoh payloads "
             f"{self.bad_payloads}; failed callbacks {self.callback_errors}")
+
+    def _while_up(self, handler: Callable[[Any], None]) -> Callable[[Any], None]:
+        """A link-thread callback that, once Ctrl-C or SIGTERM has shut the context down, drops
+        what it would publish: the link thread can deliver one more frame between the shutdown
+        and destroy_node stopping it, and publishing then raises (context invalid). While the
+        context is up an error propagates as ever."""
+        def call(item: Any) -> None:
+            try:
+                handler(item)
+            except Exception:
+                if self.context.ok():
+                    raise
+        return call
 
     def destroy_node(self) -> None:
         self.link.close()
