@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import signal
 import subprocess
 import termios
 import threading
@@ -227,8 +228,13 @@ def test_navhd_record_teleop_drives_the_sim_and_records_it(tmp_path):
         os.write(master, b"q")
         assert proc.wait(timeout=60) == 0, Record().output[-5000:]
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        if proc.poll() is None:  # a failed check: stop record and the nodes it started
+            os.killpg(proc.pid, signal.SIGINT)  # record's own session (start_new_session)
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5)
         os.close(slave)
     term = ScreenReader(cols, rows)
     term.feed(shown())
