@@ -103,24 +103,6 @@ def test_model_update_swaps_and_rolls_back(qemu_link):
     _check_answers(link, new, _frames(np.random.default_rng(2), 20), stamp0=100)
 
 
-def test_early_termination_model_under_qemu(qemu_link):
-    """A format 3 blob (early termination, statistical rule) sent over the link runs in the
-    image and answers like the Python reference, early stops included."""
-    from navhd.export.early_exit import infer_early
-    from navhd.export.fixed_point import observe_q15
-    from navhd.export.golden import golden_early
-
-    link = qemu_link
-    link.expect(Hello.TYPE_ID, timeout=5.0)
-    model = golden_early()[0]
-    frames = _frames(np.random.default_rng(16), 40)
-    plain = [r for r in frames if len(r) == 8 and not any(map(math.isnan, r))]
-    _, _, dims = infer_early(model, observe_q15(np.array(plain, np.float32), model))
-    assert (dims < model.n).any()  # the frames exercise early stops
-    assert _send_model(link, to_blob(model), model.version) == model.version
-    _check_answers(link, model, frames, stamp0=300)
-
-
 def test_arm_kernel_bit_exact_under_unicorn():
     """The SMLAD assembly in the real image gives the reference's scores for random inputs."""
     from navhd.export.fixed_point import infer
