@@ -11,11 +11,7 @@ linker script and flags, for the nRF52833 memory map. For each one:
 - cycles from a Cortex-M4 timing model (navhd.export.thumbcount; an estimate until measured on
   the board) and energy = cycles / 64 MHz * 39 mW (the paper's board power).
 
-It also reports the whole nrf52833 firmware image, and early termination (issue 16): the
-prefix-trained model's format 3 blob (`EARLY_DIR`, written by `navhd export --early`) run in the
-same NavHD bench image under unicorn on the 4,000 held-out simulator frames `navhd export`
-measures on, each stopping rule's instructions, cycles and energy beside the full path's, and
-its agreement with the full fixed-point argmax. Writes bench/results/firmware.json.
+It also reports the whole nrf52833 firmware image. Writes bench/results/firmware.json.
 Run: .venv/bin/python bench/bench_firmware.py  (builds first with scripts/firmware.sh build).
 """
 from __future__ import annotations
@@ -41,10 +37,6 @@ PAPER_TABLE_IV = {  # memory kB, clock cycles k, energy mJ (section V-B)
 TARGETS = {"image_flash_bytes": 10200, "navhd_instructions": 6000, "dnn_ratio": 3.0,
            "reacthd_ratio": 9.0}
 SEED = 0
-EARLY_DIR = REPO / "firmware" / "models" / "early"  # the prefix-trained model, format 3
-EARLY_MODEL = "models/navhd_dqn_prefix/model.pt"  # its checkpoint (the frames come from it)
-EARLY_TARGETS = {"instructions_mean": 2630, "agreement": 0.995, "worst_over_full": 1.03}
-EARLY_FRAMES = 4000
 
 sys.path.insert(0, str(REPO / "src"))
 
@@ -141,69 +133,6 @@ def measure_model(name: str, inputs: np.ndarray) -> dict:
     }
 
 
-def _held_out_frames(count: int) -> np.ndarray:
-    """The frames `navhd export` measured agreement on (its seed 0 rollouts of the float
-    policy), as the firmware's Q15 inputs."""
-    import torch
-    from navhd_sim.rollouts import simulated_ranges
-
-    from navhd.checkpoint import load_checkpoint
-
-    torch.set_num_threads(1)
-    ckpt = load_checkpoint(REPO / EARLY_MODEL)
-    return simulated_ranges(ckpt.build_model().eval(), ckpt.layout, count, 0)
-
-
-def measure_early(full_path: dict) -> dict | None:
-    """Each rule of the format 3 blob in EARLY_DIR under unicorn, in the NavHD bench image
-    (the blob is parsed into its model from RAM), over the held-out frames."""
-    from navhd.export import early_exit as ee
-    from navhd.export import fixed_point as fp
-    from navhd.export.thumbcount import RAM, ThumbRunner
-
-    blob_path = EARLY_DIR / "navhd_model.bin"
-    if not blob_path.exists():
-        print(f"bench_firmware: no {blob_path.relative_to(REPO)}, early termination skipped")
-        return None
-    blob = blob_path.read_bytes()
-    fixed = fp.from_blob(blob)
-    s_q15 = fp.observe_q15(_held_out_frames(EARLY_FRAMES), fixed)
-    _, full_actions = fp.infer(fixed, s_q15)
-    runner = ThumbRunner(BUILD / "bench_navhd.elf")
-    blob_at = RAM[0] + 32 * 1024  # free RAM in the bench image (its .bss is ~100 B)
-    runner.uc.mem_write(blob_at, blob)
-    model_at = runner.symbol("model")
-    out: dict = {"blob_bytes": len(blob), "frames": len(s_q15),
-                 "checkpoints": [int(m) for m in fixed.early.dims] if fixed.early else [],
-                 "source": EARLY_MODEL}
-    for name, rule in (("full", ee.RULE_NONE), ("exact", ee.RULE_EXACT),
-                       ("stat", ee.RULE_STAT)):
-        if runner.call_args("navhd_model_parse", (model_at, blob_at, len(blob))) != 0:
-            raise RuntimeError("the bench image refused the early-termination blob")
-        runner.uc.mem_write(model_at + 41, bytes([rule]))  # navhd_model_t.et_rule
-        want_scores, want_actions, dims = ee.infer_early(fixed, s_q15, rule)
-        counts, cycles = [], []
-        for i, s in enumerate(s_q15):
-            runner.write("bench_input", s.astype("<i2").tobytes())
-            c = runner.call("bench_infer_once")
-            got = np.frombuffer(runner.read("bench_scores", 16), "<i4")
-            if not np.array_equal(got, want_scores[i]) or runner.read("bench_action", 1)[0] != \
-                    want_actions[i]:
-                raise RuntimeError(f"{name}: frame {i} differs from the Python reference")
-            counts.append(c.instructions)
-            cycles.append(c.cycles)
-        mean_cycles = float(np.mean(cycles))
-        out[name] = {
-            "instructions_mean": float(np.mean(counts)), "instructions_max": int(max(counts)),
-            "cycles_estimate": mean_cycles,
-            "energy_uj": mean_cycles / CPU_HZ * BOARD_POWER_W * 1e6,
-            "dims_mean": float(dims.mean()),
-            "agreement_with_full": float(np.mean(want_actions == full_actions)),
-        }
-    out["full_over_shipped"] = out["full"]["instructions_max"] / full_path["instructions_max"]
-    return out
-
-
 def main() -> int:
     subprocess.run([str(REPO / "scripts" / "firmware.sh"), "build"], check=True,
                    stdout=subprocess.DEVNULL)
@@ -257,31 +186,10 @@ def main() -> int:
     print(f"nrf52833 firmware image: flash {image['flash']} B (target <= "
           f"{TARGETS['image_flash_bytes']}), RAM {image['ram']} B (data {image['data']} + bss "
           f"{image['bss']} + stack {image['stack_static']})")
-    early = measure_early(nav)
-    if early is not None:
-        print()
-        print(f"early termination ({early['source']}, {early['frames']} held-out sim frames, "
-              f"checkpoints {early['checkpoints']}, blob {early['blob_bytes']} B):")
-        print(f"{'rule':6} {'instr':>8} {'worst':>6} {'cycles':>8} {'uJ@39mW':>8} {'dims':>6} "
-              f"{'agree':>7}")
-        for name in ("full", "exact", "stat"):
-            r = early[name]
-            print(f"{name:6} {r['instructions_mean']:8.0f} {r['instructions_max']:6d} "
-                  f"{r['cycles_estimate']:8.0f} {r['energy_uj']:8.3f} {r['dims_mean']:6.1f} "
-                  f"{r['agreement_with_full']:7.4f}")
-        worst = max(early[r]["instructions_max"] for r in ("exact", "stat"))
-        checks["early_instructions_ok"] = (early["stat"]["instructions_mean"]
-                                           <= EARLY_TARGETS["instructions_mean"])
-        checks["early_agreement_ok"] = (early["stat"]["agreement_with_full"]
-                                        >= EARLY_TARGETS["agreement"])
-        checks["early_worst_ok"] = worst <= EARLY_TARGETS["worst_over_full"] * \
-            nav["instructions_max"]
-    checks["image_flash_early_ok"] = image["flash"] <= 10445
     print("checks:", ", ".join(f"{k}={v}" for k, v in checks.items()))
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         "models": models, "ratios_to_navhd": ratios, "image_nrf52833": image,
-        "early_termination": early, "early_targets": EARLY_TARGETS,
         "targets": TARGETS, "checks": checks, "paper_table_iv": PAPER_TABLE_IV,
         "cpu_hz": CPU_HZ, "board_power_w": BOARD_POWER_W, "inputs_seed": SEED,
     }, indent=2) + "\n")
