@@ -12,39 +12,6 @@ static navhd_status_t argmax(const int32_t *scores, uint16_t k, uint8_t *action)
     return NAVHD_OK;
 }
 
-/* Early termination at checkpoint j (model.h, format 3): the scores of the dimensions summed so
- * far, s_a = (acc_a << fine_shift) - Kx_a and the implied last one, into scores; 1 (and the
- * action) when the leader's margin over every other action exceeds the rule's threshold.
- * Unsigned arithmetic: the export checks that these scores and their margins fit int32. */
-__attribute__((noinline)) static int early_stop(const navhd_model_t *m, uint32_t j,
-                                                const uint32_t *acc, int32_t *scores,
-                                                uint8_t *action)
-{
-    const uint16_t k = m->k;
-    const int32_t *point = m->et + j * (k + 1u);
-    const int32_t *kx = m->et_rule == NAVHD_ET_EXACT ? m->k_q : point + 2;
-    uint32_t sum = 0;
-    for (uint16_t a = 0; a + 1u < k; ++a) {
-        scores[a] = (int32_t)((acc[a] << m->fine_shift) - (uint32_t)kx[a]);
-        sum += (uint32_t)scores[a];
-    }
-    scores[k - 1u] = (int32_t)(0u - sum);
-    uint8_t best;
-    argmax(scores, k, &best);
-    const int32_t threshold = point[m->et_rule - 1u]; /* word 0 exact, word 1 statistical */
-    for (uint16_t a = 0; a < k; ++a) {
-        if (a != best && scores[best] - scores[a] <= threshold) return 0;
-    }
-    *action = best;
-    return 1;
-}
-
-/* Checkpoints the rule visits (none for format 2 or NAVHD_ET_NONE). */
-static uint32_t early_points(const navhd_model_t *m)
-{
-    return m->et_rule == NAVHD_ET_NONE ? 0u : m->et_count;
-}
-
 #if NAVHD_WITH_PORTABLE || !NAVHD_HAVE_DSP
 /* Subtracts K from the stored rows' scores and returns the last action's: minus their sum (C is
  * centred). Unsigned sums: the export checks that every true score fits int32, and then the
@@ -66,12 +33,7 @@ navhd_status_t navhd_infer_portable(const navhd_model_t *m, const int16_t *s_q15
 {
     const uint16_t n = m->n, d = m->d, k = m->k, rows = (uint16_t)(k - 1u);
     uint32_t sums[NAVHD_MAX_K] = {0}; /* wrapping: only the final scores are known to fit */
-    uint32_t next = 0; /* the next checkpoint */
     for (uint16_t i = 0; i < n; ++i) {
-        if (next < early_points(m) && i == (next + 1u) * m->et_step) {
-            if (early_stop(m, next, sums, scores, action)) return NAVHD_OK;
-            ++next;
-        }
         if (i == m->fine_start) {
             for (uint16_t a = 0; a < rows; ++a) sums[a] <<= m->fine_shift;
         }
@@ -106,7 +68,7 @@ navhd_status_t navhd_infer_portable(const navhd_model_t *m, const int16_t *s_q15
 void navhd_m4_encode(const uint32_t *b_rows, const uint16_t *b_phase, uint32_t *h_pairs,
                      const uint32_t args[7]);
 void navhd_m4_score(const uint32_t *h_pairs, const uint32_t *h_fine, const uint32_t *c_blocks,
-                    int32_t acc[4], const uint32_t *h_end, uint32_t fine_shift,
+                    int32_t scores[4], const uint32_t *h_end, uint32_t fine_shift,
                     const int32_t k_q[3]);
 #else
 /* Not static: reacthd.c runs the same encoder. */
@@ -139,7 +101,7 @@ static void navhd_m4_score(const uint32_t *hp, const uint32_t *h_fine, const uin
                            int32_t scores[4], const uint32_t *h_end, uint32_t fine_shift,
                            const int32_t k_q[3])
 {
-    uint32_t acc[3] = {(uint32_t)scores[0], (uint32_t)scores[1], (uint32_t)scores[2]};
+    uint32_t acc[3] = {0, 0, 0};
     for (;; hp += 2, c += 3) {
         if (hp == h_fine) {
             for (unsigned a = 0; a < 3u; ++a) acc[a] <<= fine_shift;
@@ -160,31 +122,15 @@ navhd_status_t navhd_infer_dsp(const navhd_model_t *m, const int16_t *s_q15, int
 {
     if (m->d != 8u || m->k != 4u || m->n > NAVHD_DSP_MAX_N) return NAVHD_ERR_BAD_LENGTH;
     uint32_t h_pairs[NAVHD_DSP_MAX_N / 2u];
-    uint32_t args[7] = {
+    const uint32_t *h_end = h_pairs + m->n / 2u;
+    const uint32_t args[7] = {
         navhd_pack16(s_q15[0], s_q15[1]), navhd_pack16(s_q15[2], s_q15[3]),
         navhd_pack16(s_q15[4], s_q15[5]), navhd_pack16(s_q15[6], s_q15[7]),
         2u * m->n, 16u - m->shift, m->shift,
     };
-    const uint32_t *b_rows = (const uint32_t *)(const void *)m->b_q;
-    const uint32_t *c = (const uint32_t *)(const void *)m->c_q;
-    static const int32_t no_k[3];
-    int32_t acc[4] = {0, 0, 0, 0}; /* the coarse sums (the assembly starts from them) */
-    const uint32_t points = early_points(m);
-    /* encode and sum up to each early-termination checkpoint and ask the rule; the last
-     * stretch runs to n with the fine part, its shift and K */
-    for (uint32_t j = 0, done = 0;; ++j) {
-        const int last = j == points;
-        const uint32_t end = last ? m->n : done + m->et_step;
-        args[4] = 2u * (end - done);
-        navhd_m4_encode(b_rows + 4u * done, m->b_phase + done, h_pairs + done / 2u, args);
-        navhd_m4_score(h_pairs + done / 2u, h_pairs + (last ? m->fine_start : end) / 2u,
-                       c + 3u * (done / 4u), acc, h_pairs + end / 2u, last ? m->fine_shift : 0u,
-                       last ? m->k_q : no_k);
-        if (last) break;
-        if (early_stop(m, j, (const uint32_t *)acc, scores, action)) return NAVHD_OK;
-        done = end;
-    }
-    for (unsigned a = 0; a < 4u; ++a) scores[a] = acc[a];
+    navhd_m4_encode((const uint32_t *)(const void *)m->b_q, m->b_phase, h_pairs, args);
+    navhd_m4_score(h_pairs, h_pairs + m->fine_start / 2u, (const uint32_t *)(const void *)m->c_q,
+                   scores, h_end, m->fine_shift, m->k_q);
     return argmax(scores, 4, action);
 }
 

@@ -55,7 +55,6 @@ navhd_m4_encode:
 /* void navhd_m4_score(const uint32_t *h_pairs, const uint32_t *h_fine, const uint32_t *c_blocks,
  *                     int32_t scores[4], const uint32_t *h_end, uint32_t fine_shift,
  *                     const int32_t k_q[3]);
- * scores[0..2] come in as the sums so far (0 for a whole inference) and leave as the scores.
  * acc[a] = sum over blocks of SMLAD(SXTB16(c_a), h02) + SMLAD(SXTB16(c_a ror 8), h13), for the
  * 3 stored rows (12-byte blocks): the coarse blocks up to h_fine, the sums shifted left by
  * fine_shift, then the fine blocks up to h_end; scores[a] = acc[a] - k_q[a], and the 4th
@@ -67,7 +66,9 @@ navhd_m4_encode:
 navhd_m4_score:
     push    {r3-r11, lr}
     ldrd    lr, r7, [sp, #40]       /* h_end, fine_shift (stack arguments) */
-    ldm     r3, {r4, r5, r6}        /* the sums so far (0, or an early-termination prefix's) */
+    movs    r4, #0
+    movs    r5, #0
+    movs    r6, #0
 0:
     cmp     r0, r1
     beq     2f

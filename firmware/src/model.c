@@ -31,25 +31,11 @@ navhd_status_t navhd_model_parse(navhd_model_t *model, const uint8_t *blob, size
         return NAVHD_ERR_BAD_MODEL;
     const blob_header_t *h = (const blob_header_t *)(const void *)blob;
     const uint16_t n = h->n, d = h->d, k = h->k;
-    size_t want = navhd_blob_size(n, d, k);
-    /* format 3: count, rule, z, then the checkpoints, where format 2's CRC would be */
-    const uint8_t *et = blob + want - 4u;
-    uint32_t count = 0, step = 0;
-    if (h->format == NAVHD_BLOB_FORMAT_EARLY) {
-        if (len < want) return NAVHD_ERR_BAD_MODEL; /* the section's word must be in the blob */
-        count = et[0];
-        __builtin_memcpy(&step, et + 2, 2);
-        if (count - 1u >= NAVHD_ET_MAX || et[1] > NAVHD_ET_STAT || (step & 3u) != 0 ||
-            step == 0 || step * count > h->fine_start || step * count >= n)
-            return NAVHD_ERR_BAD_MODEL; /* the inference relies on these */
-        want += 4u + 4u * (k + 1u) * count;
-    } else if (h->format != NAVHD_BLOB_FORMAT) {
-        return NAVHD_ERR_BAD_MODEL;
-    }
-    if (h->magic != NAVHD_BLOB_MAGIC || h->header_size != NAVHD_BLOB_HEADER || n == 0 ||
-        (n & 3u) != 0 || d == 0 || (d & 1u) != 0 || d > NAVHD_MAX_D || k < 2u ||
-        k > NAVHD_MAX_K || h->shift > 16u || h->fine_start > n || (h->fine_start & 3u) != 0 ||
-        h->fine_shift > NAVHD_MAX_FINE_SHIFT || want != len)
+    if (h->magic != NAVHD_BLOB_MAGIC || h->format != NAVHD_BLOB_FORMAT ||
+        h->header_size != NAVHD_BLOB_HEADER || n == 0 || (n & 3u) != 0 || d == 0 ||
+        (d & 1u) != 0 || d > NAVHD_MAX_D || k < 2u || k > NAVHD_MAX_K || h->shift > 16u ||
+        h->fine_start > n || (h->fine_start & 3u) != 0 ||
+        h->fine_shift > NAVHD_MAX_FINE_SHIFT || navhd_blob_size(n, d, k) != len)
         return NAVHD_ERR_BAD_MODEL;
     uint32_t crc;
     __builtin_memcpy(&crc, blob + len - 4u, 4); /* one load: blob and len are 4-aligned */
@@ -74,10 +60,6 @@ navhd_status_t navhd_model_parse(navhd_model_t *model, const uint8_t *blob, size
     p += 2u * (size_t)n;
     model->c_q = (const int8_t *)(const void *)p;
     model->k_q = (const int32_t *)(const void *)(p + (size_t)n * (k - 1u));
-    model->et_count = (uint8_t)count;
-    model->et_rule = count ? et[1] : (uint8_t)NAVHD_ET_NONE;
-    model->et_step = (uint16_t)step;
-    model->et = (const int32_t *)(const void *)(et + 4);
     return NAVHD_OK;
 }
 

@@ -121,82 +121,6 @@ static void test_corrupt_blobs_refused(void **state)
     }
 }
 
-/* Format 3: each rule (and none) on both paths equals the Python reference bit for bit,
- * stopping where it stops; the blob's own rule is the statistical one. */
-static void test_early_termination_both_paths(void **state)
-{
-    (void)state;
-    navhd_model_t m = parse_or_fail(golden_early_blob, sizeof golden_early_blob);
-    assert_int_equal(m.et_count, 3);
-    assert_int_equal(m.et_step, 32);
-    assert_int_equal(m.et_rule, NAVHD_ET_STAT);
-    static const struct {
-        uint8_t rule;
-        const int32_t *scores;
-        const uint8_t *action;
-        const uint16_t *dims;
-    } rules[] = {
-        {NAVHD_ET_NONE, golden_early_none_scores, golden_early_none_action, golden_early_none_dims},
-        {NAVHD_ET_EXACT, golden_early_exact_scores, golden_early_exact_action,
-         golden_early_exact_dims},
-        {NAVHD_ET_STAT, golden_early_stat_scores, golden_early_stat_action,
-         golden_early_stat_dims},
-    };
-    for (size_t r = 0; r < 3; ++r) {
-        m.et_rule = rules[r].rule;
-        int stopped = 0;
-        for (int i = 0; i < GOLDEN_EARLY_COUNT; ++i) {
-            const int16_t *s = &golden_early_input[i * 8];
-            int32_t got[4];
-            uint8_t a = 0xFF;
-            assert_int_equal(navhd_infer_portable(&m, s, got, &a), NAVHD_OK);
-            assert_memory_equal(got, &rules[r].scores[i * 4], sizeof got);
-            assert_int_equal(a, rules[r].action[i]);
-            a = 0xFF;
-            memset(got, 0, sizeof got);
-            assert_int_equal(navhd_infer_dsp(&m, s, got, &a), NAVHD_OK);
-            assert_memory_equal(got, &rules[r].scores[i * 4], sizeof got);
-            assert_int_equal(a, rules[r].action[i]);
-            stopped += rules[r].dims[i] < 256;
-        }
-        /* the vectors exercise early stops for both rules, and none without a rule */
-        if (rules[r].rule == NAVHD_ET_NONE) assert_int_equal(stopped, 0);
-        else assert_true(stopped > 0);
-    }
-}
-
-/* Format 3 blobs whose early section the inference could not follow are refused, and so is any
- * format other than 2 and 3. */
-static void test_bad_early_sections_refused(void **state)
-{
-    (void)state;
-    static uint8_t blob[sizeof golden_early_blob] __attribute__((aligned(4)));
-    const size_t len = sizeof golden_early_blob, sec = navhd_blob_size(256, 8, 4) - 4u;
-    navhd_model_t m;
-    /* count 0 and 5, rule 3, step 30 (off a block), step 64 x 3 past fine_start, format 4 */
-    static const struct { size_t off; uint8_t value; } bad[] = {
-        {0, 0}, {0, 5}, {1, 3}, {2, 30}, {2, 64}, {SIZE_MAX, 4},
-    };
-    for (size_t t = 0; t < sizeof bad / sizeof bad[0]; ++t) {
-        memcpy(blob, golden_early_blob, len);
-        if (bad[t].off == SIZE_MAX) blob[4] = bad[t].value;
-        else blob[sec + bad[t].off] = bad[t].value;
-        uint32_t crc = navhd_crc32_update(0, blob, len - 4);
-        memcpy(blob + len - 4, &crc, 4);
-        if (navhd_model_parse(&m, blob, len) != NAVHD_ERR_BAD_MODEL) fail_msg("case %zu", t);
-    }
-    /* the same bytes with the CRC recomputed are accepted (the cases above are the faults) */
-    memcpy(blob, golden_early_blob, len);
-    assert_int_equal(navhd_model_parse(&m, blob, len), NAVHD_OK);
-    /* a format 2 blob relabelled 3 (no section) does not parse */
-    static uint8_t plain[sizeof golden_shipped_blob] __attribute__((aligned(4)));
-    memcpy(plain, golden_shipped_blob, sizeof plain);
-    plain[4] = 3;
-    uint32_t crc = navhd_crc32_update(0, plain, sizeof plain - 4);
-    memcpy(plain + sizeof plain - 4, &crc, 4);
-    assert_int_equal(navhd_model_parse(&m, plain, sizeof plain), NAVHD_ERR_BAD_MODEL);
-}
-
 /* The interpolated sine against the libm one: within 16 Q14 units (the Python table fit
  * measures ~14 at worst), and the two half-turns exactly one's complements of each other. */
 static void test_sine_accuracy(void **state)
@@ -228,8 +152,6 @@ int main(void)
         cmocka_unit_test(test_generic_shape_portable),
         cmocka_unit_test(test_bad_inputs_refused),
         cmocka_unit_test(test_corrupt_blobs_refused),
-        cmocka_unit_test(test_early_termination_both_paths),
-        cmocka_unit_test(test_bad_early_sections_refused),
         cmocka_unit_test(test_sine_accuracy),
         cmocka_unit_test(test_range_conversion_matches_reference),
     };

@@ -34,13 +34,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--observations", type=int, default=4000,
                         help="held-out simulator frames for the agreement check")
     parser.add_argument("--seed", type=int, default=0, help="seed of the held-out rollouts")
-    parser.add_argument("--early", default="",
-                        help="early-termination checkpoints, e.g. 32,64,128 (blob format 3; "
-                             "for a model trained with --set prefix_weight=...)")
-    parser.add_argument("--early-rule", choices=["exact", "stat"], default="stat",
-                        help="the rule the blob carries (default stat)")
-    parser.add_argument("--early-z", type=float, default=3.0,
-                        help="the statistical rule's confidence in standard deviations")
     sign = parser.add_mutually_exclusive_group()
     sign.add_argument("--sign-key", type=Path, default=None,
                       help="Ed25519 private key that signs the blob (writes "
@@ -68,12 +61,9 @@ def run(args: argparse.Namespace) -> int:
             return 2
     torch.set_num_threads(1)
     try:
-        early = tuple(int(x) for x in args.early.split(",") if x.strip())
         report = export_checkpoint(args.model, args.out, version=args.version,
                                    frames=simulated_ranges,
-                                   observations=args.observations, seed=args.seed,
-                                   early=early, early_rule=args.early_rule,
-                                   early_z=args.early_z)
+                                   observations=args.observations, seed=args.seed)
     except (CheckpointError, ValueError, OSError) as exc:
         print(f"navhd export: {exc}", file=sys.stderr)
         return 2

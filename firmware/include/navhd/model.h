@@ -39,15 +39,6 @@
  *
  * C is stored in blocks of 4 dimensions per stored action so one 32-bit load feeds two SMLADs.
  * Format 1 (a 256-bin sine table, one C step, all k rows) is refused: export the model again.
- *
- * Format 3 (early termination, navhd.export.early_exit) is format 2 with one more section
- * before the CRC: u8 count (1..NAVHD_ET_MAX), u8 rule (navhd_et_rule_t), u16 step (a multiple
- * of 4, count * step <= fine_start and < n), then per checkpoint j (after m = (j + 1) step
- * dimensions) i32 exact threshold, i32 statistical threshold, i32 prefix K[k-1]. At a
- * checkpoint the inference forms s_a = (coarse sum_a << fine_shift) - Kx_a (Kx = K for the
- * exact rule, the prefix K for the statistical one; s_{k-1} = -(the others)) and stops,
- * answering s and its argmax, when the leader's margin over every other action exceeds the
- * rule's threshold. Other formats are refused.
  */
 #ifndef NAVHD_MODEL_H
 #define NAVHD_MODEL_H
@@ -59,8 +50,6 @@
 
 #define NAVHD_BLOB_MAGIC 0x3144484Eu /**< "NHD1" little-endian */
 #define NAVHD_BLOB_FORMAT 2u
-#define NAVHD_BLOB_FORMAT_EARLY 3u /**< format 2 + the early-termination section */
-#define NAVHD_ET_MAX 4u            /**< checkpoints a format 3 blob may carry */
 #define NAVHD_BLOB_HEADER 24u
 #define NAVHD_MAX_D 16u /**< sensors a model may read */
 #define NAVHD_MAX_K 8u  /**< actions a model may score */
@@ -94,13 +83,6 @@ static inline int32_t navhd_sin_q14(uint32_t phase)
     return (phase & 0x80000000u) ? ~h : h;
 }
 
-/** Early-termination rule (format 3); rule - 1 is the threshold's word in a checkpoint. */
-typedef enum {
-    NAVHD_ET_NONE = 0,  /**< sum every dimension */
-    NAVHD_ET_EXACT = 1, /**< stop only when the rest cannot change the argmax */
-    NAVHD_ET_STAT = 2,  /**< stop when the prefix's estimate is z sigma clear */
-} navhd_et_rule_t;
-
 /** A parsed model: pointers into the blob it came from (which must outlive it). */
 typedef struct {
     uint32_t version;
@@ -114,10 +96,6 @@ typedef struct {
     const uint16_t *b_phase;      /**< [n], b / 2 pi * 2^16 */
     const int8_t *c_q;            /**< [n/4][k-1][4]: the last action's row is implied */
     const int32_t *k_q;           /**< [k-1] */
-    uint8_t et_count;             /**< checkpoints (0: format 2) */
-    uint8_t et_rule;              /**< navhd_et_rule_t, the blob's; a caller may change it */
-    uint16_t et_step;             /**< dimensions between checkpoints */
-    const int32_t *et;            /**< [et_count][k + 1]: exact, stat, prefix K[k - 1] */
 } navhd_model_t;
 
 /** 1: build the portable path too (host, and any target without the DSP extension). The

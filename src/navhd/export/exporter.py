@@ -49,7 +49,6 @@ class ExportReport:
     disagreement_max_float_margin: float  # float top-2 gap of the closest call they differ on
     header: str
     blob: str
-    early: dict | None = None  # early termination (format 3): rules' agreement and dimensions
 
     @property
     def meets_target(self) -> bool:
@@ -137,12 +136,9 @@ def c_header(blob: bytes, fixed: FixedPointNavHD, source: str) -> str:
 
 def export_model(model: torch.nn.Module, model_name: str, layout: dict | None, out_dir: Path,
                  version: int, source: str, *, frames: FrameSource, observations: int = 4000,
-                 seed: int = 0, early: tuple[int, ...] = (), early_rule: str = "stat",
-                 early_z: float = 3.0) -> ExportReport:
+                 seed: int = 0) -> ExportReport:
     """Quantize a float NavHD, write header + blob + report.json into out_dir; `frames` gives
-    the range frames to calibrate on and to measure agreement on (different seeds). With
-    `early` checkpoints (dimensions) the blob is format 3: the dimensions keep their trained
-    order up to the last checkpoint and the firmware stops early by `early_rule`."""
+    the range frames to calibrate on and to measure agreement on (different seeds)."""
     if model_name != "navhd":
         raise ValueError(f"the firmware runs NavHD models; {model_name!r} cannot be exported")
     model = model.eval()
@@ -150,19 +146,12 @@ def export_model(model: torch.nn.Module, model_name: str, layout: dict | None, o
     max_range = max_ranges_from_layout(layout, B.shape[1])
     # calibration and held-out frames come from different rollouts (seeds)
     calib = frames(model, layout, observations, seed + 7919)
-    keep = max(early, default=0)
-    probe = quantize_navhd(B, b, C, max_range, version=version, keep_prefix=keep)
+    probe = quantize_navhd(B, b, C, max_range, version=version)
     fixed = quantize_navhd(B, b, C, max_range, version=version,
-                           calibration_q15=observe_q15(calib, probe), keep_prefix=keep)
+                           calibration_q15=observe_q15(calib, probe))
+    blob = to_blob(fixed)
     ranges = frames(model, layout, observations, seed)
     agree, agree_clear, err, worst_gap = agreement(model, fixed, ranges, max_range)
-    early_report = None
-    if early:
-        from navhd.export import early_exit
-
-        fixed = early_exit.attach(fixed, early, observe_q15(calib, fixed), early_rule, early_z)
-        early_report = early_exit.measure(fixed, observe_q15(ranges, fixed), early_z)
-    blob = to_blob(fixed)
     out_dir.mkdir(parents=True, exist_ok=True)
     header_path = out_dir / HEADER_NAME
     blob_path = out_dir / BLOB_NAME
@@ -176,7 +165,7 @@ def export_model(model: torch.nn.Module, model_name: str, layout: dict | None, o
         agreement=agree, agreement_on_clear_margin=agree_clear,
         max_score_error=err if math.isfinite(err) else -1.0,
         disagreement_max_float_margin=worst_gap,
-        header=str(header_path), blob=str(blob_path), early=early_report,
+        header=str(header_path), blob=str(blob_path),
     )
     (out_dir / "export_report.json").write_text(json.dumps(asdict(report), indent=2) + "\n")
     return report
@@ -184,7 +173,7 @@ def export_model(model: torch.nn.Module, model_name: str, layout: dict | None, o
 
 def export_checkpoint(model_path: str | Path, out_dir: str | Path, version: int | None = None,
                       *, frames: FrameSource, observations: int = 4000,
-                      seed: int = 0, **early) -> ExportReport:
+                      seed: int = 0) -> ExportReport:
     """Load a checkpoint (navhd.checkpoint) and export it; see `export_model`.
 
     Args:
@@ -206,4 +195,4 @@ def export_checkpoint(model_path: str | Path, out_dir: str | Path, version: int 
             version = 1
     return export_model(model, ckpt.model_name, ckpt.layout, Path(out_dir), int(version),
                         source=Path(model_path).as_posix(), frames=frames,
-                        observations=observations, seed=seed, **early)
+                        observations=observations, seed=seed)

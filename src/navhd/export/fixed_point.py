@@ -23,21 +23,16 @@ import math
 import struct
 import zlib
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from navhd import actions
-
-if TYPE_CHECKING:
-    from navhd.export.early_exit import EarlyExit
 
 SIN_LERP_BITS = 5  # 2^5 linear pieces per half-turn (firmware/src/infer_m4.S hard-codes it)
 SIN_LERP_SIZE = 1 << SIN_LERP_BITS
 SIN_AMPLITUDE = 16384  # Q14
 BLOB_MAGIC = b"NHD1"
 BLOB_FORMAT = 2  # 2: interpolated sine, two C steps, no implied last row of C; 1 is refused
-BLOB_FORMAT_EARLY = 3  # 3: format 2 and an early-termination section (navhd.export.early_exit)
 FINE_SHIFT = 2  # the small-C dimensions get int8 steps 4x finer
 BLOB_HEADER = 24
 # magic, format, header size, model_version, n, d u8, k u8, fine_start, shift, fine_shift, scale
@@ -115,7 +110,6 @@ class FixedPointNavHD:
     k_q: np.ndarray
     fine_start: int = 0
     fine_shift: int = 0
-    early: EarlyExit | None = None  # early-termination checkpoints (blob format 3)
 
     @property
     def n(self) -> int:
@@ -179,7 +173,7 @@ def _round_with_error_feedback(W: np.ndarray, H: np.ndarray, step: np.ndarray) -
 
 def quantize_navhd(
     B: np.ndarray, b: np.ndarray, C: np.ndarray, max_range_m: np.ndarray, version: int = 0,
-    calibration_q15: np.ndarray | None = None, keep_prefix: int = 0,
+    calibration_q15: np.ndarray | None = None,
 ) -> FixedPointNavHD:
     """Quantize float NavHD parameters.
 
@@ -198,9 +192,6 @@ def quantize_navhd(
         calibration_q15: [N, d] typical inputs (firmware Q15); when given, C is rounded with
             error feedback on their features instead of to nearest. Keep them apart from the
             observations the agreement is measured on.
-        keep_prefix: the fine dimensions are chosen among the dimensions from this one on, so
-            the first keep_prefix stay first, in order (a prefix-trained model's early
-            termination sums them first).
     """
     B = np.asarray(B, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
@@ -226,11 +217,8 @@ def quantize_navhd(
     # fine dimensions: the smallest |C|, as many as fit the fine step with room for the error
     # feedback (at most half), a multiple of 4 (whole SMLAD blocks)
     dim_peak = np.max(np.abs(C), axis=0)
-    if not 0 <= keep_prefix <= n // 2:
-        raise ValueError(f"keep_prefix must be in 0..{n // 2}, got {keep_prefix}")
-    candidates = np.where(np.arange(n) >= keep_prefix, dim_peak, np.inf)
-    by_peak = np.argsort(candidates, kind="stable")
-    fits = int(np.sum(candidates <= 0.75 * c_peak / (1 << FINE_SHIFT)))
+    by_peak = np.argsort(dim_peak, kind="stable")
+    fits = int(np.sum(dim_peak <= 0.75 * c_peak / (1 << FINE_SHIFT)))
     fine = np.sort(by_peak[: min(fits, n // 2) // 4 * 4])
     order = np.concatenate([np.setdiff1d(np.arange(n), fine), fine])
     fine_start = n - len(fine)
@@ -346,31 +334,11 @@ def blob_size(n: int, d: int, k: int) -> int:
     return BLOB_HEADER + up(2 * d) + up(2 * n * d) + up(2 * n) + up(n * (k - 1)) + 4 * (k - 1) + 4
 
 
-def early_section_size(count: int, k: int) -> int:
-    """Bytes of format 3's early-termination section: a word (count u8, rule u8, step u16; the
-    checkpoints are step, 2 step, ... count step), then per checkpoint i32 exact threshold, i32
-    statistical one, i32 prefix K[k - 1]."""
-    return 4 + count * 4 * (k + 1)
-
-
-def _early_bytes(model: FixedPointNavHD) -> bytes:
-    et = model.early
-    if et is None:
-        return b""
-    out = [struct.pack("<BBH", len(et.dims), et.rule, int(et.dims[0]))]
-    for j in range(len(et.dims)):
-        out.append(struct.pack("<ii", int(et.exact[j]), int(et.stat[j])))
-        out.append(np.asarray(et.prefix_k[j]).astype("<i4").tobytes())
-    return b"".join(out)
-
-
 def to_blob(model: FixedPointNavHD) -> bytes:
-    """The blob `navhd export` writes and ModelChunk carries (layout in model.h): format 2, or
-    3 with the early-termination section when the model has one."""
+    """The blob `navhd export` writes and ModelChunk carries (layout in model.h)."""
     n, d, k = model.n, model.d, model.k
-    fmt = BLOB_FORMAT if model.early is None else BLOB_FORMAT_EARLY
     header = struct.pack(
-        HEADER_LAYOUT, BLOB_MAGIC, fmt, BLOB_HEADER, model.version, n, d, k,
+        HEADER_LAYOUT, BLOB_MAGIC, BLOB_FORMAT, BLOB_HEADER, model.version, n, d, k,
         model.fine_start, model.shift, model.fine_shift, model.score_scale,
     )
     # C in blocks of 4 dimensions per stored action: [n/4][k - 1][4].
@@ -382,7 +350,6 @@ def to_blob(model: FixedPointNavHD) -> bytes:
         _pad4(model.b_phase.astype("<u2").tobytes()),
         _pad4(np.ascontiguousarray(c_blocked).astype(np.int8).tobytes()),
         model.k_q.astype("<i4").tobytes(),
-        _early_bytes(model),
     ])
     return body + struct.pack("<I", zlib.crc32(body))
 
@@ -394,10 +361,9 @@ def from_blob(blob: bytes) -> FixedPointNavHD:
     magic, fmt, hsize = struct.unpack_from("<4sHH", blob)
     if magic != BLOB_MAGIC:
         raise ValueError("not a NavHD fixed-point blob (magic)")
-    if fmt not in (BLOB_FORMAT, BLOB_FORMAT_EARLY):
-        raise ValueError(f"blob format {fmt} is not supported (this firmware reads formats "
-                         f"{BLOB_FORMAT} and {BLOB_FORMAT_EARLY}); export the model again with "
-                         "`navhd export`")
+    if fmt != BLOB_FORMAT:
+        raise ValueError(f"blob format {fmt} is not supported (this firmware reads format "
+                         f"{BLOB_FORMAT}); export the model again with `navhd export`")
     if hsize != BLOB_HEADER:
         raise ValueError(f"blob header of {hsize} bytes, format {fmt} has {BLOB_HEADER}")
     _, _, _, version, n, d, k, fine_start, shift, fine_shift, scale = struct.unpack_from(
@@ -407,11 +373,8 @@ def from_blob(blob: bytes) -> FixedPointNavHD:
         raise ValueError(f"bad shape n={n} d={d} k={k} shift={shift}")
     if fine_start > n or fine_start % 4 or fine_shift > MAX_FINE_SHIFT:
         raise ValueError(f"bad fine part: from {fine_start} of {n}, shift {fine_shift}")
-    base = blob_size(n, d, k)
-    count = blob[base - 4] if fmt == BLOB_FORMAT_EARLY and len(blob) > base else 0
-    want = base + (early_section_size(count, k) if fmt == BLOB_FORMAT_EARLY else 0)
-    if len(blob) != want:
-        raise ValueError(f"blob is {len(blob)} bytes, shape says {want}")
+    if len(blob) != blob_size(n, d, k):
+        raise ValueError(f"blob is {len(blob)} bytes, shape says {blob_size(n, d, k)}")
     (crc,) = struct.unpack_from("<I", blob, len(blob) - 4)
     if zlib.crc32(blob[:-4]) != crc:
         raise ValueError("blob CRC-32 mismatch")
@@ -428,24 +391,8 @@ def from_blob(blob: bytes) -> FixedPointNavHD:
     b_phase = take("<u2", n).astype(np.uint16)
     c_q = take("i1", n * (k - 1)).reshape(n // 4, k - 1, 4).transpose(1, 0, 2).reshape(k - 1, n)
     k_q = take("<i4", k - 1).astype(np.int32)
-    model = FixedPointNavHD(int(version), int(shift), float(scale), max_range_mm, b_q, b_phase,
-                            c_q.astype(np.int8), k_q, int(fine_start), int(fine_shift))
-    if fmt == BLOB_FORMAT_EARLY:
-        model.early = _parse_early(blob, base - 4, model)
-    return model
-
-
-def _parse_early(blob: bytes, off: int, model: FixedPointNavHD) -> EarlyExit:
-    from navhd.export.early_exit import MAX_CHECKPOINTS, RULE_STAT, EarlyExit
-
-    count, rule, step = struct.unpack_from("<BBH", blob, off)
-    if not 1 <= count <= MAX_CHECKPOINTS or rule > RULE_STAT:
-        raise ValueError(f"bad early-termination section: {count} checkpoints, rule {rule}")
-    if step % 4 or step == 0 or step * count > model.fine_start or step * count >= model.n:
-        raise ValueError(f"bad early-termination step {step} x {count}")
-    rec = np.frombuffer(blob, "<i4", count * (model.k + 1), off + 4).reshape(count, model.k + 1)
-    return EarlyExit(int(rule), step * np.arange(1, count + 1), rec[:, 0].astype(np.int64),
-                     rec[:, 1].astype(np.int64), rec[:, 2:].astype(np.int64))
+    return FixedPointNavHD(int(version), int(shift), float(scale), max_range_mm, b_q, b_phase,
+                           c_q.astype(np.int8), k_q, int(fine_start), int(fine_shift))
 
 
 def c_sine_table_source() -> str:
@@ -481,12 +428,7 @@ def decide(model: FixedPointNavHD, ranges_m: list[float]) -> tuple[int, int, np.
         return ACTION_STOP, REASON_MALFORMED, none
     if int(np.isnan(r).sum()) > MAX_UNKNOWN:
         return ACTION_STOP, REASON_UNKNOWN, none
-    if model.early is not None:  # the firmware stops early on a format 3 blob
-        from navhd.export.early_exit import infer_early
-
-        scores, actions, _ = infer_early(model, observe_q15(r, model))
-    else:
-        scores, actions = infer(model, observe_q15(r, model))
+    scores, actions = infer(model, observe_q15(r, model))
     out = none.copy()
     out[: model.k] = float_scores(model, scores[0])[:4]
     return int(actions[0]), REASON_GREEDY, out

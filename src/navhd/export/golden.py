@@ -50,47 +50,6 @@ def golden_models() -> list[tuple[str, FixedPointNavHD, np.ndarray]]:
     return out
 
 
-EARLY_CHECKPOINTS = (32, 64, 96)
-
-
-def golden_early() -> tuple[FixedPointNavHD, np.ndarray]:
-    """A format 3 model (shipped shape) whose C fades along the dimensions, as a prefix-trained
-    one should, so that both rules stop at every checkpoint for some inputs; z = 1 so the
-    statistical rule stops often."""
-    from navhd.export.early_exit import attach
-
-    rng = np.random.default_rng(SEED + 2)
-    n, d, k = 256, 8, 4
-    B, b, C = random_float_navhd(rng, n, d, k)
-    C = C * np.geomspace(1.0, 0.002, n)
-    C[:, :32] *= 1.0 + 3.0 * (np.arange(k) == 1)[:, None]  # one action often clear early
-    model = quantize_navhd(B, b, C, np.full(d, 4.0), version=303, keep_prefix=96)
-    calibration = rng.integers(0, 32768, size=(512, d)).astype(np.int16)
-    model = attach(model, EARLY_CHECKPOINTS, calibration, rule="stat", z=1.0)
-    s = rng.integers(0, 32768, size=(64, d)).astype(np.int16)
-    s[0], s[1] = 0, 32767
-    return model, s
-
-
-def early_vectors() -> list[str]:
-    """The format 3 golden model's blob, inputs, and each rule's scores, actions, dims."""
-    from navhd.export.early_exit import RULE_EXACT, RULE_NONE, RULE_STAT, infer_early
-
-    model, s = golden_early()
-    blob = np.frombuffer(to_blob(model), dtype=np.uint8)
-    vals = [f"0x{v:02X}" for v in blob]
-    out = [f"#define GOLDEN_EARLY_COUNT {len(s)}",
-           f"static const uint8_t golden_early_blob[{blob.size}] __attribute__((aligned(4))) = {{",
-           *["    " + ", ".join(vals[i : i + 16]) + "," for i in range(0, len(vals), 16)],
-           "};", _arr("golden_early_input", "int16_t", s)]
-    for name, rule in (("none", RULE_NONE), ("exact", RULE_EXACT), ("stat", RULE_STAT)):
-        scores, actions, dims = infer_early(model, s, rule)
-        out += [_arr(f"golden_early_{name}_scores", "int32_t", scores),
-                _arr(f"golden_early_{name}_action", "uint8_t", actions),
-                _arr(f"golden_early_{name}_dims", "uint16_t", dims)]
-    return out + [""]
-
-
 def range_vectors() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ranges (float32 m) covering REP 117 and rounding edges, their mm and Q15 (max 4 m)."""
     r = np.array([0.0, -0.0, 0.0004, 0.0005, 0.0015, 0.02, 1.0, 1.9995, 3.999, 4.0, 4.5, 65.4,
@@ -130,7 +89,6 @@ def infer_vectors_header() -> str:
         out.append(_arr(f"golden_{name}_scores", "int32_t", scores))
         out.append(_arr(f"golden_{name}_action", "uint8_t", actions))
         out.append("")
-    out += early_vectors()
     r, mm, q = range_vectors()
     floats = ", ".join(
         "NAN" if math.isnan(x) else ("INFINITY" if x == math.inf else

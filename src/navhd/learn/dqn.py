@@ -25,7 +25,6 @@ from navhd.learn.data import TransitionArrays
 from navhd.learn.envs import EpisodeStats, VectorStepper
 from navhd.learn.replay import ReplayBuffer
 from navhd.models import Model
-from navhd.models.navhd import NavHD
 from navhd.models.reacthd import ReactHD
 
 
@@ -64,16 +63,6 @@ class DQNConfig:
     fast_navhd: bool = True
     """NavHD only: do the update in closed form with numpy (`navhd_fast`; the same numbers as
     autograd, a fraction of its per-operator overhead)."""
-    prefix_weight: float = 0.0
-    """NavHD only: weight of the nested-prefix loss (0: off, the paper's loss). For
-    m = prefix_dims, 2 prefix_dims, ... < n, the mean squared difference (over actions) between
-    the first m dimensions' scores scaled to the full sum (`NavHD.prefix_scores`) and the full
-    scores, both centred over actions (the action differences decide, and they are ~1/1000 of
-    Q here) with the full ones held fixed, each weighted prefix_weight / (number of prefixes),
-    added to the Huber loss: it trains the leading dimensions to decide on their own, so the
-    firmware can stop summing early."""
-    prefix_dims: int = 32
-    """NavHD only: the shortest prefix of the prefix loss; the others double up to below n."""
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> DQNConfig:
@@ -85,37 +74,6 @@ class DQNConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def prefix_terms(n: int, config: DQNConfig) -> list[tuple[int, float]]:
-    """[(m, weight)] of the nested-prefix loss: m = prefix_dims, 2 prefix_dims, ... < n."""
-    if config.prefix_weight < 0 or not math.isfinite(config.prefix_weight):
-        raise ValueError(f"prefix_weight must be >= 0, got {config.prefix_weight}")
-    if config.prefix_weight == 0:
-        return []
-    if config.prefix_dims < 1 or config.prefix_dims >= n:
-        raise ValueError(f"prefix_dims must be in 1..{n - 1}, got {config.prefix_dims}")
-    sizes = []
-    m = config.prefix_dims
-    while m < n:
-        sizes.append(m)
-        m *= 2
-    return [(m, config.prefix_weight / len(sizes)) for m in sizes]
-
-
-def prefix_loss(model: NavHD, obs: torch.Tensor,
-                prefixes: list[tuple[int, float]]) -> torch.Tensor:
-    """sum_t weight_t mean_rows mean_a (A_t - A)^2: A_t the centred scores of the first m_t
-    dimensions (scaled to the full sum), A the full model's centred scores, held fixed."""
-    with torch.no_grad():
-        full = model(obs)
-        full = full - full.mean(dim=1, keepdim=True)
-    loss = torch.zeros((), dtype=full.dtype)
-    for m, weight in prefixes:
-        part = model.prefix_scores(obs, m)
-        part = part - part.mean(dim=1, keepdim=True)
-        loss = loss + weight * F.mse_loss(part, full)
-    return loss
 
 
 def epsilon_at(config: DQNConfig, episodes: int) -> float:
@@ -178,15 +136,11 @@ class DQNTrainer:
         self.rng = np.random.default_rng(seed)
         self._has_modes = any(isinstance(m, (nn.BatchNorm1d, nn.Dropout)) for m in model.modules())
         from navhd.learn.navhd_fast import FastNavHDUpdate
+        from navhd.models.navhd import NavHD
 
-        self.prefixes: list[tuple[int, float]] = []
-        if self.config.prefix_weight:
-            if not isinstance(model, NavHD):
-                raise ValueError("prefix_weight needs a NavHD model (its dimensions are a sum)")
-            self.prefixes = prefix_terms(model.n, self.config)
         self._fast = None
         if self.config.fast_navhd and type(model) is NavHD and self.optimizer is not None:
-            self._fast = FastNavHDUpdate(model, self.target, self.optimizer, self.prefixes)
+            self._fast = FastNavHDUpdate(model, self.target, self.optimizer)
         self.episodes = 0
         self.env_steps = 0
         self.updates = 0
@@ -251,12 +205,8 @@ class DQNTrainer:
             q_mean = float(targets.mean())
         else:
             assert self.optimizer is not None, "every other RL model trains by gradient"
-            taken = batch.actions.unsqueeze(1)
-            q = self.model(batch.obs).gather(1, taken).squeeze(1)
+            q = self.model(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
             loss_t = F.huber_loss(q, targets, delta=cfg.huber_delta)  # equation (6)
-            if self.prefixes:  # the nested-prefix loss (off unless configured)
-                assert isinstance(model, NavHD), "prefix_terms are only set for NavHD"
-                loss_t = loss_t + prefix_loss(model, batch.obs, self.prefixes)
             self.optimizer.zero_grad(set_to_none=True)
             loss_t.backward()
             nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm, foreach=True)

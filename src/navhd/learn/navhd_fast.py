@@ -92,11 +92,9 @@ class FastNavHDUpdate:
         model, target: the online and target NavHD models (same shapes, float32 on the CPU).
         optimizer: the model's `torch.optim.Adam` over exactly B, b, C in one group, without
             weight decay, amsgrad or maximize (its state tensors are updated in place).
-        prefixes: [(m, weight)] of the nested-prefix loss (`dqn.prefix_terms`; empty: off).
     """
 
-    def __init__(self, model: nn.Module, target: nn.Module, optimizer: torch.optim.Adam,
-                 prefixes: list[tuple[int, float]] | None = None) -> None:
+    def __init__(self, model: nn.Module, target: nn.Module, optimizer: torch.optim.Adam) -> None:
         if not isinstance(optimizer, torch.optim.Adam):
             raise TypeError(f"the fast NavHD update implements Adam, got {type(optimizer)}")
         self.model, self.target, self.optimizer = model, target, optimizer
@@ -130,11 +128,6 @@ class FastNavHDUpdate:
         self._ptrs: tuple[int, ...] | None = None
         self._target_ptrs: tuple[int, ...] | None = None
         self._bound: tuple | None = None
-        self.prefixes = sorted(prefixes or [])
-        if any(not 0 < m < self.n for m, _ in self.prefixes):
-            raise ValueError(f"prefixes must be shorter than n = {self.n}: {self.prefixes}")
-        # the dimensions split into segments at the prefix ends: in each, one effective G
-        self._bounds = [0, *(m for m, _ in self.prefixes), self.n]
 
     @staticmethod
     def _check_group(group: dict) -> None:
@@ -251,9 +244,6 @@ class FastNavHDUpdate:
         clipped = np.minimum(np.maximum(diff, -delta), delta)
         # Huber: 0.5 d^2 inside delta, linear outside; = clipped (diff - clipped / 2) either way
         loss_sum = float(np.dot(clipped, diff)) - 0.5 * float(np.dot(clipped, clipped))
-        if self.prefixes:
-            loss_sum += self._prefix_loss_and_gradient(w, C, actions, y, clipped, delta)
-            return loss_sum / n_batch, float(np.add.reduce(q)) / n_batch
 
         # The Huber derivative, halved (see the module docstring), and a row -sum(G): with
         # the rows sin(b) of S and cos(b) of cos, the products below give
@@ -271,52 +261,6 @@ class FastNavHDUpdate:
         gb[:] = w.dW[d]
         np.matmul(G.T, w.S[:mid + 1], out=gC)
         return loss_sum / n_batch, float(np.add.reduce(q)) / n_batch
-
-    def _prefix_loss_and_gradient(self, w: _Work, C: np.ndarray, actions: np.ndarray,
-                                  y: np.ndarray, clipped: np.ndarray, delta: float) -> float:
-        """The full Huber loss's and the nested-prefix losses' gradient into `gradients()`;
-        returns the prefix losses' weighted sum (times the batch size).
-
-        Prefix t's loss is sum_a (A_t - A)^2 / k per row, A_t its centred scores (n / m_t times
-        the first m_t dimensions' q, minus their mean over actions) and A the full model's,
-        held fixed. Its gradient reaches the segments up to its end, so segment s sees
-        G_s = G + sum_{t >= s} G_t, each segment's dL/dC and D the full formulas restricted to
-        its columns."""
-        n_batch = len(actions)
-        mid, rows = n_batch, w.rows
-        bounds = self._bounds
-        q_all = w.S[:mid + 1] @ C.T
-        adv = (q_all[:mid] - q_all[mid]) * 0.5
-        adv -= adv.mean(axis=1, keepdims=True)  # the full model's centred scores, held fixed
-        cum = np.zeros((mid + 1, self.k), np.float32)
-        loss_sum = 0.0
-        g_prefix = []  # [B, k] dL/dq of each prefix, halved like G
-        for t, (m, weight) in enumerate(self.prefixes):
-            lo, hi = bounds[t], bounds[t + 1]
-            cum += w.S[:mid + 1, lo:hi] @ C[:, lo:hi].T
-            a_t = (cum[:mid] - cum[mid]) * (0.5 * self.n / m)
-            r = a_t - a_t.mean(axis=1, keepdims=True) - adv  # centred: its own projection
-            loss_sum += weight * float(np.vdot(r, r)) / self.k
-            g_prefix.append(r * (weight * 2.0 / self.k * self.n / m * 0.5 / n_batch))
-        gB, gb, gC = self._grads
-        G = w.G
-        g_seg = np.zeros((n_batch, self.k), np.float32)
-        g_seg[rows, actions] = clipped * (0.5 / n_batch)
-        g_seg += np.sum(g_prefix, axis=0)  # segment 0: every term
-        for s in range(len(bounds) - 1):
-            lo, hi = bounds[s], bounds[s + 1]
-            G[:mid] = g_seg
-            np.matmul(w.minus_ones, G[:mid], out=G[mid])
-            w.D[:, lo:hi] = G @ C[:, lo:hi]
-            gC[:, lo:hi] = G.T @ w.S[:mid + 1, lo:hi]
-            if s < len(g_prefix):
-                g_seg = g_seg - g_prefix[s]  # prefix s ends here
-        X = w.cos
-        X *= w.D
-        np.matmul(w.s[:mid + 1].T, X, out=w.dW)
-        gB[:] = w.dW[:self.d].T
-        gb[:] = w.dW[self.d]
-        return loss_sum
 
     def gradients(self) -> _Arrays:
         """dL/dB, dL/db, dL/dC of the last `loss_and_gradient` (views of the flat buffer, which

@@ -56,16 +56,6 @@ class NavHD(Model):
     def forward(self, s: torch.Tensor) -> torch.Tensor:
         return self.encode(s) @ self.C.T
 
-    def prefix_scores(self, s: torch.Tensor, m: int) -> torch.Tensor:
-        """The scores of the first m dimensions alone, scaled to the full sum (n / m): what an
-        early-terminating firmware knows after m dimensions (the prefix loss of `DQNConfig`).
-
-        Shapes: s [N, d] -> scores [N, k].
-        """
-        if not 0 < m <= self.n:
-            raise ValueError(f"prefix of {m} dimensions, the model has {self.n}")
-        return (self.encode(s)[:, :m] @ self.C[:, :m].T) * (self.n / m)
-
 
 class NavHDNoTrig(NavHD):
     """Ablation without the trigonometric activation: h = B s + b, so the model is linear in s."""
