@@ -9,6 +9,7 @@ hear each other. Child processes (the nodes a test starts) inherit both.
 from __future__ import annotations
 
 import os
+import sys
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
@@ -25,3 +26,11 @@ def domain_of_this_worker() -> str:
 
 
 os.environ["ROS_DOMAIN_ID"] = domain_of_this_worker()
+
+# torch's optimizers import torch._dynamo on first use, which probes for triton (the GPU kernel
+# compiler that ships with the CUDA torch wheels; this project is CPU-only and never compiles).
+# Loading triton's C extension inside a pytest-xdist worker that already holds the ROS, zenoh
+# and pygame libraries crashed the worker once (segfault in triton/knobs.py's import, 2026-12-16
+# fresh-clone run; not reproduced in a plain process). Test processes opt out of triton: with
+# None in sys.modules its import raises ImportError, which torch reads as "no triton".
+sys.modules.setdefault("triton", None)
