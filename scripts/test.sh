@@ -2,16 +2,16 @@
 # The whole suite: lint (ruff, mypy on the core), pytest over every package, then the firmware's
 # host tests through ctest.
 # Runs every step even when one fails, and exits non-zero if any did.
-# pytest runs on NAVHD_TEST_WORKERS processes (pytest-xdist; default 2, the cores: most tests wait
-# on child processes, so two at a time keep both cores busy; 0 runs in this one process).
-# Each test file runs whole on one worker (--dist loadfile): its module fixtures are built once
-# and tests of one file that share a build folder or a port never run at once. Each worker has its
-# own ROS domain (conftest.py).
+# NAVHD_TEST_WORKERS=N runs pytest on N processes (pytest-xdist, --dist loadfile: a file's tests
+# on one worker; each worker has its own ROS domain, conftest.py). The default is 0, one process:
+# measured from a fresh clone on this 2-core machine (2026-12-16), 2 workers took 18 min 41 s for
+# 713 tests with 5 failures, timing tests starved when both workers started node processes at
+# once; the last landed CI runs passed in one process.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 status=0
 bash scripts/lint.sh || status=1
-workers="${NAVHD_TEST_WORKERS:-2}"
+workers="${NAVHD_TEST_WORKERS:-0}"
 parallel=()
 if [[ "$workers" != 0 ]]; then
   parallel=(-n "$workers" --dist loadfile)
