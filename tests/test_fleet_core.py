@@ -8,6 +8,7 @@ import zlib
 
 import numpy as np
 import pytest
+from waiting import wait_for
 
 from navhd.fleet import keys
 from navhd.fleet.codec import (
@@ -38,12 +39,6 @@ def _row(env: int, episode: int, step: int, done: bool = False, inc: str = "i1")
     return Received(inc, env, episode, step, z, 0, 0.0, z, done, False)
 
 
-def wait_for(cond, timeout: float = 30.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
 
 
 def test_actor_names_are_one_key_chunk_and_not_the_learners():
@@ -194,14 +189,14 @@ def test_actor_hot_swaps_signed_updates_and_counts_refusals(learner_versions):
     try:
         assert actor.epsilon() == 1.0  # no model: all random
         actor.offer_update(_signed_payload(signer, *v2), "test")
-        wait_for(lambda: actor.model_version == 2, what="signed v2 to load")
+        wait_for(lambda: actor.model_version == 2, 30, "signed v2 to load")
         sig = signer.sign(50, 1, v2[1])
         forged = encode_model_update(50, v2[1] + b"x", 0, sig.key_id, sig.signature)
         for payload, cause in ((encode_model_update(99, v2[1], 0), "unsigned"),
                                (_signed_payload(signer, *v1), "not newer"),  # a replay
                                (forged, "bad signature")):  # bytes changed after signing
             actor.offer_update(payload, cause)
-            wait_for(lambda c=cause: actor.gate.refused[c] == 1, what=f"refusal: {cause}")
+            wait_for(lambda c=cause: actor.gate.refused[c] == 1, 30, f"refusal: {cause}")
         actor.offer_update(b"not cdr", "junk")
         assert actor.undecodable_updates == 1
         assert actor.model_version == 2 and actor.gate.accepted == 1
@@ -218,7 +213,7 @@ def test_actor_without_keys_refuses_every_update(learner_versions):
     actor = Actor(ActorSettings("a0", num_envs=1, seed=3), lambda *a: None)
     try:
         actor.offer_update(_signed_payload(signer, *v1), "test")
-        wait_for(lambda: actor.gate.refused["no trusted keys"] == 1, what="the refusal")
+        wait_for(lambda: actor.gate.refused["no trusted keys"] == 1, 30, "the refusal")
         assert actor.model_version == 0
     finally:
         actor.stop()
