@@ -13,6 +13,7 @@ set(CMAKE_C_EXTENSIONS OFF)
 
 set(NAVHD_CORE_SOURCES
     src/crc32.c src/cobs.c src/frame.c src/msgs.c src/model.c src/infer.c src/sin_table.c
+    src/adapt.c
     src/dnn_int8.c src/reacthd.c)
 
 if(CMAKE_CROSSCOMPILING)

@@ -117,11 +117,13 @@ static void navhd_m4_score(const uint32_t *hp, const uint32_t *h_fine, const uin
 }
 #endif
 
-navhd_status_t navhd_infer_dsp(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores,
-                               uint8_t *action)
+/* The SMLAD path into a caller's h buffer; inlined into both callers, so navhd_infer runs the
+ * very code it ran before navhd_infer_keep existed. */
+__attribute__((always_inline)) static inline navhd_status_t
+infer_dsp_into(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores, uint8_t *action,
+               uint32_t *h_pairs)
 {
     if (m->d != 8u || m->k != 4u || m->n > NAVHD_DSP_MAX_N) return NAVHD_ERR_BAD_LENGTH;
-    uint32_t h_pairs[NAVHD_DSP_MAX_N / 2u];
     const uint32_t *h_end = h_pairs + m->n / 2u;
     const uint32_t args[7] = {
         navhd_pack16(s_q15[0], s_q15[1]), navhd_pack16(s_q15[2], s_q15[3]),
@@ -132,6 +134,22 @@ navhd_status_t navhd_infer_dsp(const navhd_model_t *m, const int16_t *s_q15, int
     navhd_m4_score(h_pairs, h_pairs + m->fine_start / 2u, (const uint32_t *)(const void *)m->c_q,
                    scores, h_end, m->fine_shift, m->k_q);
     return argmax(scores, 4, action);
+}
+
+navhd_status_t navhd_infer_dsp(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores,
+                               uint8_t *action)
+{
+    uint32_t h_pairs[NAVHD_DSP_MAX_N / 2u];
+    return infer_dsp_into(m, s_q15, scores, action, h_pairs);
+}
+
+navhd_status_t navhd_infer_keep(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores,
+                                uint8_t *action, uint32_t *h_pairs)
+{
+    for (unsigned j = 0; j < 8u && j < m->d; ++j) {
+        if (s_q15[j] < 0) return NAVHD_ERR_BAD_VALUE;
+    }
+    return infer_dsp_into(m, s_q15, scores, action, h_pairs);
 }
 
 int navhd_model_supported(const navhd_model_t *model)

@@ -154,5 +154,14 @@ navhd_status_t navhd_infer_portable(const navhd_model_t *model, const int16_t *s
 /** The SMLAD path for d = 8, k = 4 (real intrinsics on Cortex-M4, C emulation on the host). */
 navhd_status_t navhd_infer_dsp(const navhd_model_t *model, const int16_t *s_q15,
                                int32_t *scores, uint8_t *action);
+/**
+ * @brief The SMLAD path (d = 8, k = 4 only) keeping the state hypervector, for on-board
+ *        learning (adapt.h): the same scores and action as navhd_infer.
+ * @param h_pairs [n/2] out: SIN_Q14(phase_i) as halfword pairs (h0, h2), (h1, h3) per block of
+ *        4 dimensions
+ * @return as navhd_infer (NAVHD_ERR_BAD_LENGTH for any other shape)
+ */
+navhd_status_t navhd_infer_keep(const navhd_model_t *model, const int16_t *s_q15,
+                                int32_t *scores, uint8_t *action, uint32_t *h_pairs);
 
 #endif /* NAVHD_MODEL_H */
