@@ -133,6 +133,59 @@ def measure_model(name: str, inputs: np.ndarray) -> dict:
     }
 
 
+ADAPT_PAIRS = ((1, 0), (3, 2), (0, 3))  # (up, down) of the updates counted per input
+
+
+def measure_adapt(inputs: np.ndarray) -> dict:
+    """On-board learning in the bench_adapt image: navhd_infer_keep (inference keeping h) and
+    navhd_adapt_update (one update, rate 16, max_step 2) counted under unicorn, C checked
+    against the Python reference (navhd.export.adapt) after every update; the learner's RAM is
+    the size of navhd_adapt_t."""
+    import re as _re
+
+    from navhd.export import adapt
+    from navhd.export.fixed_point import from_blob
+    from navhd.export.thumbcount import ThumbRunner
+
+    elf = BUILD / "bench_adapt.elf"
+    runner = ThumbRunner(elf)
+    runner.call("bench_setup")
+    if int.from_bytes(runner.read("bench_status", 4), "little", signed=True) != 0:
+        raise RuntimeError("bench_adapt: set-up failed")
+    header = (REPO / "firmware" / "models" / "navhd_model_blob.h").read_text()
+    model = from_blob(bytes(int(x, 16) for x in _re.findall(r"0x([0-9A-Fa-f]{2})",
+                                                            header.split("= {", 1)[1])))
+    c, k = model.c_q, model.k_q
+    c_addr = int.from_bytes(runner.read("bench_c", 4), "little")  # &bench_ad.c_q
+    keep, update = [], []
+    for s in inputs:
+        runner.write("bench_input", s.astype("<i2").tobytes())
+        keep.append(runner.call("bench_infer_once").instructions)
+        h = adapt.state_hv(model, s)[0]
+        for up, down in ADAPT_PAIRS:
+            runner.write("bench_up", bytes([up]))
+            runner.write("bench_down", bytes([down]))
+            update.append(runner.call("bench_adapt_once").instructions)
+            if int.from_bytes(runner.read("bench_status", 4), "little", signed=True) != 0:
+                raise RuntimeError("bench_adapt: an update was refused")
+            c, k = adapt.update(model, c, k, h, up, down, 16, 2)
+            got = np.frombuffer(bytes(runner.uc.mem_read(c_addr, 3 * model.n)), np.int8)
+            want = c.reshape(3, model.n // 4, 4).transpose(1, 0, 2).reshape(-1)
+            if not np.array_equal(got, want):
+                raise RuntimeError("bench_adapt: the ARM update differs from the reference")
+    mem = memory(elf)
+    return {
+        "infer_keep_instructions_mean": float(np.mean(keep)),
+        "update_instructions_mean": float(np.mean(update)),
+        "update_instructions_min": int(min(update)),
+        "update_instructions_max": int(max(update)),
+        "update_time_us_at_64mhz_upper": max(update) * 2 / CPU_HZ * 1e6,
+        "learner_ram_bytes": runner.elf.symbols["bench_ad"][1],
+        "bench_adapt_flash": mem["flash"],
+        "updates_checked_against_reference": len(update),
+    }
+
+
 def main() -> int:
     subprocess.run([str(REPO / "scripts" / "firmware.sh"), "build"], check=True,
                    stdout=subprocess.DEVNULL)
@@ -143,6 +196,8 @@ def main() -> int:
     for name in ("navhd", "dnn", "reacthd"):
         print(f"bench_firmware: counting {name} ...", flush=True)
         models[name] = measure_model(name, inputs)
+    print("bench_firmware: counting on-board learning ...", flush=True)
+    learning = measure_adapt(inputs)
     image = memory(BUILD / "navhd_fw.elf")
     frames, edges = call_graph(BUILD / "CMakeFiles" / "navhd_fw.dir")
     image["stack_static"] = worst_stack("main", frames, edges)
@@ -186,10 +241,18 @@ def main() -> int:
     print(f"nrf52833 firmware image: flash {image['flash']} B (target <= "
           f"{TARGETS['image_flash_bytes']}), RAM {image['ram']} B (data {image['data']} + bss "
           f"{image['bss']} + stack {image['stack_static']})")
+    print(f"on-board learning: one update of C {learning['update_instructions_mean']:.0f} "
+          f"instructions (min {learning['update_instructions_min']}, max "
+          f"{learning['update_instructions_max']}; <= "
+          f"{learning['update_time_us_at_64mhz_upper']:.0f} us at 2 cycles each), inference "
+          f"keeping h {learning['infer_keep_instructions_mean']:.0f}, learner RAM "
+          f"{learning['learner_ram_bytes']} B (navhd_adapt_t, static); "
+          f"{learning['updates_checked_against_reference']} updates equal the reference")
     print("checks:", ", ".join(f"{k}={v}" for k, v in checks.items()))
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         "models": models, "ratios_to_navhd": ratios, "image_nrf52833": image,
+        "on_board_learning": learning,
         "targets": TARGETS, "checks": checks, "paper_table_iv": PAPER_TABLE_IV,
         "cpu_hz": CPU_HZ, "board_power_w": BOARD_POWER_W, "inputs_seed": SEED,
     }, indent=2) + "\n")

@@ -55,6 +55,9 @@ navhd_image(navhd_fw
 # Bench images: same startup, linker script and flags for every model (Table IV harness).
 navhd_image(bench_navhd SOURCES bench/bench_main.c src/model.c src/crc32.c src/infer.c
     KERNELS ${NAVHD_KERNELS} DEFINES NAVHD_BENCH_NAVHD=1)
+# On-board learning: navhd_infer_keep and one navhd_adapt_update (bench_firmware.py counts both).
+navhd_image(bench_adapt SOURCES bench/bench_main.c src/model.c src/crc32.c src/infer.c src/adapt.c
+    KERNELS ${NAVHD_KERNELS} DEFINES NAVHD_BENCH_NAVHD=1 NAVHD_BENCH_ADAPT=1)
 navhd_image(bench_dnn SOURCES bench/bench_main.c KERNELS src/dnn_int8.c
     DEFINES NAVHD_BENCH_DNN=1)
 navhd_image(bench_reacthd SOURCES bench/bench_main.c src/infer.c KERNELS src/reacthd.c src/infer_m4.S src/sin_table.c

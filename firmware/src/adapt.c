@@ -26,12 +26,25 @@ static int32_t h_at(const uint32_t *h_pairs, uint32_t i)
     return (int32_t)(int16_t)(((i >> 1) & 1u) ? (w >> 16) : (w & 0xFFFFu));
 }
 
+/* Row `row` of the dimension whose stored C starts at blk moves by d (saturated); what that
+ * does to K and l1 is added up. Returns the change. */
+static inline int32_t move(int8_t *blk, uint32_t row, int32_t d, int32_t w, int32_t sb,
+                           int commit, int32_t *dk, int32_t *dl1)
+{
+    int8_t *c = &blk[4u * row];
+    const int32_t old = *c, nu = sat8(old + d), diff = nu - old;
+    dk[row] += w * diff * sb;
+    dl1[row] += w * (abs32(nu) - abs32(old));
+    if (commit) *c = (int8_t)nu;
+    return diff;
+}
+
 /* One sweep of the update: with commit 0 it only sums how l1 and K would change, with commit 1
- * it writes C, K and l1. The two sweeps compute the same numbers, so nothing is written unless
- * the whole update fits. */
-static void sweep(const navhd_model_t *m, int8_t *c_q, uint32_t *l1, const uint32_t *h_pairs,
-                  uint8_t up, uint8_t down, uint8_t rate, uint8_t max_step, int commit,
-                  int64_t *dk, int32_t *dl1)
+ * it also writes C. Both compute the same numbers, so a refused update writes nothing. |dk|
+ * stays below n * 2^fine_shift * MAX_STEP * SIN_PEAK < 2^31. */
+static void sweep(const navhd_model_t *m, int8_t *c_q, const uint32_t *h_pairs, uint8_t up,
+                  uint8_t down, uint8_t rate, uint8_t max_step, int commit, int32_t *dk,
+                  int32_t *dl1)
 {
     const uint32_t rows = m->k - 1u;
     for (uint32_t i = 0; i < m->n; ++i) {
@@ -44,24 +57,20 @@ static void sweep(const navhd_model_t *m, int8_t *c_q, uint32_t *l1, const uint3
         if (d < -(int32_t)max_step) d = -(int32_t)max_step;
         if (d == 0) continue;
         const int32_t w = coarse ? (int32_t)(1u << m->fine_shift) : 1;
+        int8_t *blk = &c_q[c_index(i, 0, rows)];
         int32_t sum = 0, change = 0; /* the implied row is -sum; it moves by -change */
-        for (uint32_t a = 0; a < rows; ++a) {
-            int8_t *c = &c_q[c_index(i, a, rows)];
-            int32_t old = *c, nu = old;
-            sum += old;
-            if (a == up) nu = sat8(old + d);
-            if (a == down) nu = sat8(old - d);
-            if (nu == old) continue;
-            change += nu - old;
-            dk[a] += (int64_t)(w * (nu - old)) * sb;
-            dl1[a] += w * (abs32(nu) - abs32(old));
-            if (commit) *c = (int8_t)nu;
-        }
+        for (uint32_t a = 0; a < rows; ++a) sum += blk[4u * a];
+        if (up < rows) change += move(blk, up, d, w, sb, commit, dk, dl1);
+        if (down < rows) change += move(blk, down, -d, w, sb, commit, dk, dl1);
         dl1[rows] += w * (abs32(sum + change) - abs32(sum));
     }
-    if (commit) {
-        for (uint32_t a = 0; a <= rows; ++a) l1[a] = (uint32_t)((int32_t)l1[a] + dl1[a]);
-    }
+}
+
+/* The largest |score| row a could reach, with l1 and K changed by dl1 and dk. */
+static int fits(uint32_t l1, int64_t dl1, int64_t k)
+{
+    return (int64_t)NAVHD_SIN_PEAK * ((int64_t)l1 + dl1) + (k < 0 ? -k : k) <
+           ((int64_t)1 << 31);
 }
 
 navhd_status_t navhd_adapt_update(const navhd_model_t *model, int8_t *c_q, int32_t *k_q,
@@ -72,23 +81,34 @@ navhd_status_t navhd_adapt_update(const navhd_model_t *model, int8_t *c_q, int32
     if (up == down || up > rows || down > rows || max_step == 0 ||
         max_step > NAVHD_ADAPT_MAX_STEP)
         return NAVHD_ERR_BAD_VALUE;
-    int64_t dk[NAVHD_MAX_K] = {0};
-    int32_t dl1[NAVHD_MAX_K] = {0};
-    sweep(model, c_q, l1, h_pairs, up, down, rate, max_step, 0, dk, dl1);
+    int32_t dk[NAVHD_MAX_K] = {0}, dl1[NAVHD_MAX_K] = {0};
+    /* No row can move by more than 2 max_step per dimension (l1) and SIN_PEAK as much (K):
+     * when even that fits, one sweep writes at once; else a dry sweep checks first. */
+    const int64_t w_sum = (int64_t)model->fine_start << model->fine_shift;
+    const int64_t bound = 2 * (int64_t)max_step * (w_sum + model->n - model->fine_start);
     int64_t k_sum = 0;
+    int sure = 1;
     for (uint32_t a = 0; a <= rows; ++a) {
-        int64_t k = a < rows ? (int64_t)k_q[a] + dk[a] : -k_sum;
+        int64_t k = a < rows ? (int64_t)k_q[a] : -k_sum;
         k_sum += k;
-        int64_t worst = (int64_t)NAVHD_SIN_PEAK * ((int64_t)l1[a] + dl1[a]) + (k < 0 ? -k : k);
-        if (worst >= ((int64_t)1 << 31)) return NAVHD_ERR_BAD_VALUE;
+        sure &= fits(l1[a], 2 * bound, (k < 0 ? -k : k));
     }
-    for (uint32_t a = 0; a < rows; ++a) {
-        k_q[a] = (int32_t)((int64_t)k_q[a] + dk[a]);
-        dk[a] = 0;
-        dl1[a] = 0;
+    if (!sure) {
+        sweep(model, c_q, h_pairs, up, down, rate, max_step, 0, dk, dl1);
+        k_sum = 0;
+        for (uint32_t a = 0; a <= rows; ++a) {
+            int64_t k = a < rows ? (int64_t)k_q[a] + dk[a] : -k_sum;
+            k_sum += k;
+            if (!fits(l1[a], dl1[a], k)) return NAVHD_ERR_BAD_VALUE;
+        }
+        memset(dk, 0, sizeof dk);
+        memset(dl1, 0, sizeof dl1);
     }
-    dl1[rows] = 0;
-    sweep(model, c_q, l1, h_pairs, up, down, rate, max_step, 1, dk, dl1);
+    sweep(model, c_q, h_pairs, up, down, rate, max_step, 1, dk, dl1);
+    for (uint32_t a = 0; a <= rows; ++a) {
+        if (a < rows) k_q[a] += dk[a];
+        l1[a] = (uint32_t)((int32_t)l1[a] + dl1[a]);
+    }
     return NAVHD_OK;
 }
 

@@ -136,8 +136,16 @@ infer_dsp_into(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores, ui
     return argmax(scores, 4, action);
 }
 
-navhd_status_t navhd_infer_dsp(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores,
-                               uint8_t *action)
+/* noipa: GCC -Os would otherwise split this function in two (an extra call per inference:
+ * 5,270 instructions instead of 5,267). Clang has no such attribute and no such split. */
+#if defined(__GNUC__) && !defined(__clang__)
+#define NAVHD_NO_SPLIT __attribute__((noipa))
+#else
+#define NAVHD_NO_SPLIT
+#endif
+NAVHD_NO_SPLIT navhd_status_t navhd_infer_dsp(const navhd_model_t *m,
+                                                      const int16_t *s_q15, int32_t *scores,
+                                                      uint8_t *action)
 {
     uint32_t h_pairs[NAVHD_DSP_MAX_N / 2u];
     return infer_dsp_into(m, s_q15, scores, action, h_pairs);
