@@ -3,9 +3,10 @@
 ONBOARD (the boot default): the firmware's model drives; host Actions are refused (counted in
 its Telemetry's frames_dropped) and never arm the motors. HOST (a DriveMode frame): host Actions
 drive, each for DriveMode.HOST_TIMEOUT_MS; silence stops the motors and the firmware says so
-with its own STOP (reason STALE) and a watchdog trip in its Telemetry; a malformed Action stops
-them at once (reason MALFORMED). QEMU's board has no motors to look at, so "the motors stopped"
-is read where the firmware reports it: its STOP frames and its Telemetry.
+with its own STOP (reason STALE) and in its Telemetry (stop_reason STALE, a watchdog trip and a
+host_action_timeouts); a malformed Action stops them at once (reason MALFORMED, and Telemetry's
+stop_reason MALFORMED and malformed_actions). QEMU's board has no motors to look at, so "the
+motors stopped" is read where the firmware reports it: its STOP frames and its Telemetry.
 
 The first tests talk to the firmware directly (navhd.wire.link.FrameLink); the last runs
 bridge_node with drive:=host between a host "policy" (this test's publisher) and the firmware.
@@ -91,6 +92,26 @@ def telemetry_where(link, predicate, timeout: float = 3.0):
     raise AssertionError(f"no such Telemetry within {timeout} s; saw {seen}")
 
 
+def drive_until_telemetry(link, min_actions: int, timeout: float = 10.0) -> tuple[list, list]:
+    """Host Actions at 10 Hz until `min_actions` were sent and a Telemetry came back meanwhile:
+    (the firmware's Actions, its Telemetry) received while the host kept talking."""
+    from navhd import wire
+
+    deadline, sent, actions, telemetry = time.monotonic() + timeout, 0, [], []
+    while sent < min_actions or not telemetry:
+        assert time.monotonic() < deadline, f"{sent} Actions sent, {len(telemetry)} Telemetry"
+        link.send(host_action(wire.Action.FORWARD))
+        sent += 1
+        tick = time.monotonic() + 0.1
+        while (left := tick - time.monotonic()) > 0:
+            frame = link.recv(left)
+            if frame is not None and frame.msg_type == wire.Action.TYPE_ID:
+                actions.append(frame.fields)
+            elif frame is not None and frame.msg_type == wire.Telemetry.TYPE_ID:
+                telemetry.append(frame.fields)
+    return actions, telemetry
+
+
 def set_mode(link, mode: int) -> None:
     from navhd import wire
 
@@ -116,6 +137,9 @@ def test_onboard_mode_ignores_host_actions(link):
     assert frames_within(link, 3 * TIMEOUT_S, wire.Action.TYPE_ID) == []
     t = telemetry_where(link, lambda t: t.frames_dropped >= 5)
     assert t.watchdog_trips == 0
+    # refused unread, not judged: no fail-safe stop, nothing malformed
+    assert t.stop_reason == wire.Telemetry.STOP_REASON_NONE
+    assert t.malformed_actions == 0 and t.host_action_timeouts == 0
     answer = model_answers(link)
     assert answer.source == wire.Action.SOURCE_FIRMWARE
     assert answer.reason == wire.Action.REASON_GREEDY
@@ -126,13 +150,13 @@ def test_host_mode_obeys_fresh_actions_and_stops_on_silence(link):
     from navhd import wire
 
     set_mode(link, wire.DriveMode.HOST)
-    # The host drives at 10 Hz for three timeouts: no fail-safe STOP meanwhile.
-    stops = []
-    for _ in range(15):
-        link.send(host_action(wire.Action.FORWARD))
-        stops += frames_within(link, 0.1, wire.Action.TYPE_ID)
-    assert stops == []
+    # The host drives at 10 Hz for three timeouts (and until a Telemetry came): no fail-safe
+    # STOP meanwhile, and the Telemetry says so.
+    stops, before = drive_until_telemetry(link, 15)
     fell_silent = time.monotonic()
+    assert stops == []
+    assert all(t.stop_reason == wire.Telemetry.STOP_REASON_NONE and t.host_action_timeouts == 0
+               and t.watchdog_trips == 0 for t in before), before
     stop = link.expect(wire.Action.TYPE_ID, timeout=5.0).fields
     waited = time.monotonic() - fell_silent
     assert stop.action == wire.Action.STOP
@@ -140,7 +164,9 @@ def test_host_mode_obeys_fresh_actions_and_stops_on_silence(link):
     assert stop.source == wire.Action.SOURCE_FIRMWARE
     assert stop.model_version == 0 and all(math.isnan(s) for s in stop.scores)
     assert TIMEOUT_S - 0.15 <= waited <= TIMEOUT_S + 1.5, waited
-    telemetry_where(link, lambda t: t.watchdog_trips == 1)
+    t = telemetry_where(link, lambda t: t.watchdog_trips == 1)
+    assert t.stop_reason == wire.Action.REASON_STALE  # why: the host fell silent
+    assert t.host_action_timeouts == 1 and t.malformed_actions == 0
     # One STOP per silence, not one per poll.
     assert frames_within(link, 2 * TIMEOUT_S, wire.Action.TYPE_ID) == []
 
@@ -158,6 +184,9 @@ def test_host_mode_malformed_action_stops_at_once(link):
         assert stop.reason == wire.Action.REASON_MALFORMED, stop
         assert stop.action == wire.Action.STOP
         assert time.monotonic() - sent < TIMEOUT_S  # at once, not by the watchdog
+    t = telemetry_where(link, lambda t: t.malformed_actions == 2)
+    assert t.stop_reason == wire.Action.REASON_MALFORMED
+    assert t.host_action_timeouts == 0 and t.watchdog_trips == 0
     # An Action frame whose payload does not decode is no Action: dropped and counted, and
     # the motors it leaves running stop by the watchdog.
     link.send(host_action(wire.Action.FORWARD))
@@ -168,6 +197,9 @@ def test_host_mode_malformed_action_stops_at_once(link):
     assert stop.reason == wire.Action.REASON_STALE
     t = telemetry_where(link, lambda t: t.watchdog_trips == 1)
     assert t.frames_dropped >= 3  # two refused Actions and the undecodable one
+    # the latest stop was the watchdog's; an undecodable frame is no malformed Action
+    assert t.stop_reason == wire.Action.REASON_STALE
+    assert t.host_action_timeouts == 1 and t.malformed_actions == 2
 
 
 def test_host_mode_round_trip_back_to_the_model(link):

@@ -13,6 +13,7 @@ from navhd.teleop_screen import (
     KEY_HELP,
     LOG_LINES,
     LogTail,
+    RobotFailSafe,
     TeleopStatus,
     clean,
     frame,
@@ -84,6 +85,21 @@ def test_an_empty_world_says_it_waits_and_a_tiny_terminal_says_it_is_too_small()
     assert any("too small for the picture" in line for line in tiny)
     with pytest.raises(ValueError):
         screen_lines(scene(), TeleopStatus(), [], 0, 10)
+
+
+def test_the_robot_line_says_why_the_robot_stopped_once_its_telemetry_came():
+    from navhd.actions import REASON_STALE
+
+    without = screen_lines(scene(), TeleopStatus(1, 7), [], 100, 30)
+    assert not any(line.startswith("robot:") for line in without)  # the sim sends no Telemetry
+    fine = screen_lines(scene(), TeleopStatus(1, 7, robot=RobotFailSafe()), [], 100, 30)
+    assert "robot: no fail-safe stop (watchdog trips 0)" in help_text(fine)
+    stopped = RobotFailSafe(stop_reason=REASON_STALE, watchdog_trips=2, host_action_timeouts=2)
+    lines = screen_lines(scene(), TeleopStatus(1, 7, robot=stopped), [], 120, 30)
+    assert len(lines) == 30 and all(len(line) == 120 for line in lines)
+    (robot,) = [line.strip() for line in lines if line.startswith("robot:")]
+    assert robot == ("robot: last fail-safe STOP STALE (nothing fresh for the 500 ms watchdog); "
+                     "host timeouts 2, malformed 0, watchdog trips 2")
 
 
 def test_log_lines_lose_their_escapes_and_control_characters():

@@ -114,6 +114,8 @@ static void act_on(navhd_app_t *app, const navhd_range_array_t *ranges)
         if (app->inferences_since_report == 0) app->first_inference_ms = now;
         app->inferences_since_report++;
         app->last_inference_ms = now;
+    } else {
+        app->stop_reason = action.reason; /* the Action says it too; Telemetry keeps it */
     }
     drive(app, action.action);
     app->tx.action = action;
@@ -171,11 +173,13 @@ static void on_chunk(navhd_app_t *app, const navhd_model_chunk_t *c)
     send_hello(app);
 }
 
-/* The fail-safe STOP. From the host's seat (host drive mode) an Action frame also says why: no
- * model chose it (model_version 0, no scores). On board, the Actions already say it. */
+/* The fail-safe STOP. Telemetry's stop_reason keeps why. From the host's seat (host drive mode)
+ * an Action frame also says it: no model chose it (model_version 0, no scores). On board, the
+ * Actions already say it. */
 static void fail_safe_stop(navhd_app_t *app, uint8_t reason)
 {
     drive(app, NAVHD_ACTION_STOP);
+    app->stop_reason = reason;
     if (app->drive != NAVHD_DRIVE_MODE_HOST) return;
     navhd_stamp_t now;
     stamp_now(&now);
@@ -193,6 +197,7 @@ static void on_host_action(navhd_app_t *app, const navhd_action_t *a)
     /* A host cannot speak for the firmware: such an Action is as malformed as a bad action. */
     if (a->action >= NAVHD_ACTION_NUM_ACTIONS || a->source == NAVHD_ACTION_SOURCE_FIRMWARE) {
         app->refused++;
+        app->malformed_actions++;
         fail_safe_stop(app, NAVHD_ACTION_REASON_MALFORMED);
         return;
     }
@@ -253,6 +258,9 @@ static void send_telemetry(navhd_app_t *app, uint32_t now)
     t->crc_errors = c[NAVHD_ERR_BAD_CRC];
     t->watchdog_trips = app->watchdog_trips;
     t->model_version = app->model_blob ? app->model.version : 0u;
+    t->host_action_timeouts = app->host_action_timeouts;
+    t->malformed_actions = app->malformed_actions;
+    t->stop_reason = app->stop_reason;
     app->inferences_since_report = 0;
     send(app, NAVHD_MSG_TELEMETRY);
 }
@@ -306,6 +314,7 @@ void navhd_app_poll(navhd_app_t *app)
      * Action within NAVHD_DRIVE_MODE_HOST_TIMEOUT_MS (the same 500 ms). */
     if (app->motors_on && now - app->last_inference_ms > NAVHD_WATCHDOG_MS) {
         app->watchdog_trips++;
+        if (app->drive == NAVHD_DRIVE_MODE_HOST) app->host_action_timeouts++;
         fail_safe_stop(app, NAVHD_ACTION_REASON_STALE);
     }
     if (now - app->last_telemetry_ms >= NAVHD_TELEMETRY_PERIOD_MS) {

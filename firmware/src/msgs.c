@@ -24,47 +24,45 @@ typedef struct {
 
 static const field_t fields_hello[] = {
     {offsetof(navhd_hello_t, protocol_version), 2, 1, NO_COUNT},
-    {offsetof(navhd_hello_t, firmware_version), 4, 1, NO_COUNT},
-    {offsetof(navhd_hello_t, model_version), 4, 1, NO_COUNT},
-    {offsetof(navhd_hello_t, num_sensors), 1, 1, NO_COUNT},
-    {offsetof(navhd_hello_t, num_actions), 1, 1, NO_COUNT},
+    {offsetof(navhd_hello_t, firmware_version), 4, 2, NO_COUNT}, /* firmware_version..model_version: 2 fields */
+    {offsetof(navhd_hello_t, num_sensors), 1, 2, NO_COUNT}, /* num_sensors..num_actions: 2 fields */
 };
+_Static_assert(offsetof(navhd_hello_t, model_version) + sizeof(((const navhd_hello_t *)0)->model_version) == offsetof(navhd_hello_t, firmware_version) + 2 * 4,
+               "Hello: firmware_version..model_version must lie back to back");
+_Static_assert(offsetof(navhd_hello_t, num_actions) + sizeof(((const navhd_hello_t *)0)->num_actions) == offsetof(navhd_hello_t, num_sensors) + 2 * 1,
+               "Hello: num_sensors..num_actions must lie back to back");
 _Static_assert(offsetof(navhd_hello_t, num_actions) < NO_COUNT, "Hello: field offsets must fit uint8");
 static const field_t fields_range_array[] = {
-    {offsetof(navhd_range_array_t, header), 4, 2, NO_COUNT},
-    {offsetof(navhd_range_array_t, layout_version), 4, 1, NO_COUNT},
+    {offsetof(navhd_range_array_t, header), 4, 3, NO_COUNT}, /* header..layout_version: 2 fields */
     {offsetof(navhd_range_array_t, ranges), 4, 128, offsetof(navhd_range_array_t, ranges_count)},
 };
+_Static_assert(offsetof(navhd_range_array_t, layout_version) + sizeof(((const navhd_range_array_t *)0)->layout_version) == offsetof(navhd_range_array_t, header) + 3 * 4,
+               "RangeArray: header..layout_version must lie back to back");
 _Static_assert(offsetof(navhd_range_array_t, ranges) < NO_COUNT, "RangeArray: field offsets must fit uint8");
 static const field_t fields_action[] = {
     {offsetof(navhd_action_t, header), 4, 2, NO_COUNT},
     {offsetof(navhd_action_t, action), 1, 1, NO_COUNT},
-    {offsetof(navhd_action_t, scores), 4, 4, NO_COUNT},
-    {offsetof(navhd_action_t, model_version), 4, 1, NO_COUNT},
-    {offsetof(navhd_action_t, source), 1, 1, NO_COUNT},
-    {offsetof(navhd_action_t, reason), 1, 1, NO_COUNT},
+    {offsetof(navhd_action_t, scores), 4, 5, NO_COUNT}, /* scores..model_version: 2 fields */
+    {offsetof(navhd_action_t, source), 1, 2, NO_COUNT}, /* source..reason: 2 fields */
 };
+_Static_assert(offsetof(navhd_action_t, model_version) + sizeof(((const navhd_action_t *)0)->model_version) == offsetof(navhd_action_t, scores) + 5 * 4,
+               "Action: scores..model_version must lie back to back");
+_Static_assert(offsetof(navhd_action_t, reason) + sizeof(((const navhd_action_t *)0)->reason) == offsetof(navhd_action_t, source) + 2 * 1,
+               "Action: source..reason must lie back to back");
 _Static_assert(offsetof(navhd_action_t, reason) < NO_COUNT, "Action: field offsets must fit uint8");
 static const field_t fields_telemetry[] = {
-    {offsetof(navhd_telemetry_t, header), 4, 2, NO_COUNT},
-    {offsetof(navhd_telemetry_t, uptime_ms), 4, 1, NO_COUNT},
-    {offsetof(navhd_telemetry_t, loop_period), 4, 1, NO_COUNT},
-    {offsetof(navhd_telemetry_t, inference_instructions), 4, 1, NO_COUNT},
-    {offsetof(navhd_telemetry_t, inference_cycles), 4, 1, NO_COUNT},
-    {offsetof(navhd_telemetry_t, frames_received), 4, 1, NO_COUNT},
-    {offsetof(navhd_telemetry_t, frames_dropped), 4, 1, NO_COUNT},
-    {offsetof(navhd_telemetry_t, crc_errors), 4, 1, NO_COUNT},
-    {offsetof(navhd_telemetry_t, watchdog_trips), 4, 1, NO_COUNT},
-    {offsetof(navhd_telemetry_t, model_version), 4, 1, NO_COUNT},
+    {offsetof(navhd_telemetry_t, header), 4, 13, NO_COUNT}, /* header..malformed_actions: 12 fields */
+    {offsetof(navhd_telemetry_t, stop_reason), 1, 1, NO_COUNT},
 };
-_Static_assert(offsetof(navhd_telemetry_t, model_version) < NO_COUNT, "Telemetry: field offsets must fit uint8");
+_Static_assert(offsetof(navhd_telemetry_t, malformed_actions) + sizeof(((const navhd_telemetry_t *)0)->malformed_actions) == offsetof(navhd_telemetry_t, header) + 13 * 4,
+               "Telemetry: header..malformed_actions must lie back to back");
+_Static_assert(offsetof(navhd_telemetry_t, stop_reason) < NO_COUNT, "Telemetry: field offsets must fit uint8");
 static const field_t fields_model_chunk[] = {
-    {offsetof(navhd_model_chunk_t, model_version), 4, 1, NO_COUNT},
-    {offsetof(navhd_model_chunk_t, total_size), 4, 1, NO_COUNT},
-    {offsetof(navhd_model_chunk_t, offset), 4, 1, NO_COUNT},
-    {offsetof(navhd_model_chunk_t, crc32), 4, 1, NO_COUNT},
+    {offsetof(navhd_model_chunk_t, model_version), 4, 4, NO_COUNT}, /* model_version..crc32: 4 fields */
     {offsetof(navhd_model_chunk_t, data), 1, 192, offsetof(navhd_model_chunk_t, data_count)},
 };
+_Static_assert(offsetof(navhd_model_chunk_t, crc32) + sizeof(((const navhd_model_chunk_t *)0)->crc32) == offsetof(navhd_model_chunk_t, model_version) + 4 * 4,
+               "ModelChunk: model_version..crc32 must lie back to back");
 _Static_assert(offsetof(navhd_model_chunk_t, data) < NO_COUNT, "ModelChunk: field offsets must fit uint8");
 static const field_t fields_drive_mode[] = {
     {offsetof(navhd_drive_mode_t, mode), 1, 1, NO_COUNT},
@@ -74,11 +72,11 @@ _Static_assert(offsetof(navhd_drive_mode_t, mode) < NO_COUNT, "DriveMode: field 
 static const schema_t *schema(uint8_t type)
 {
     static const schema_t schemas[] = {
-        {fields_hello, 5, NAVHD_HELLO_MIN_SIZE},
-        {fields_range_array, 3, NAVHD_RANGE_ARRAY_MIN_SIZE},
-        {fields_action, 6, NAVHD_ACTION_MIN_SIZE},
-        {fields_telemetry, 10, NAVHD_TELEMETRY_MIN_SIZE},
-        {fields_model_chunk, 5, NAVHD_MODEL_CHUNK_MIN_SIZE},
+        {fields_hello, 3, NAVHD_HELLO_MIN_SIZE},
+        {fields_range_array, 2, NAVHD_RANGE_ARRAY_MIN_SIZE},
+        {fields_action, 4, NAVHD_ACTION_MIN_SIZE},
+        {fields_telemetry, 2, NAVHD_TELEMETRY_MIN_SIZE},
+        {fields_model_chunk, 2, NAVHD_MODEL_CHUNK_MIN_SIZE},
         {fields_drive_mode, 1, NAVHD_DRIVE_MODE_MIN_SIZE},
     };
     if (type == 0 || type > sizeof schemas / sizeof schemas[0]) return NULL;

@@ -40,6 +40,17 @@ static size_t take_frames(frame_t *out, size_t cap)
     return n;
 }
 
+/* Move the clock to ms, poll, and return the Telemetry the firmware sent (the last frame). */
+static navhd_telemetry_t telemetry_at(uint32_t ms)
+{
+    host_board.now_ms = ms;
+    navhd_app_poll(&app);
+    frame_t f[8];
+    size_t n = take_frames(f, 8);
+    if (n == 0 || f[n - 1].type != NAVHD_MSG_TELEMETRY) fail_msg("no Telemetry at %u ms", ms);
+    return f[n - 1].msg.telemetry;
+}
+
 static void send_msg(uint8_t type, uint8_t seq, const navhd_msg_t *msg)
 {
     uint8_t buf[NAVHD_FRAME_MAX_ENCODED];
@@ -105,6 +116,7 @@ static void test_host_frame_answered_with_action(void **state)
 static void test_fail_safes(void **state)
 {
     (void)state;
+    host_board.now_ms = 600; /* the first Telemetry (1000 ms) then comes before the watchdog */
     navhd_msg_t m = ranges(2.0f);
     m.range_array.ranges_count = 7;
     send_msg(NAVHD_MSG_RANGE_ARRAY, 0, &m);
@@ -122,6 +134,12 @@ static void test_fail_safes(void **state)
     assert_int_equal(f[1].msg.action.reason, NAVHD_ACTION_REASON_UNKNOWN);
     assert_int_equal(f[1].msg.action.action, NAVHD_ACTION_STOP);
     assert_int_equal(f[2].msg.action.reason, NAVHD_ACTION_REASON_GREEDY);
+    /* Telemetry keeps the last fail-safe's reason after a greedy answer; no host Action, so no
+     * host counter moved */
+    navhd_telemetry_t t = telemetry_at(1000);
+    assert_int_equal(t.stop_reason, NAVHD_ACTION_REASON_UNKNOWN);
+    assert_int_equal(t.host_action_timeouts, 0);
+    assert_int_equal(t.malformed_actions, 0);
 }
 
 static void test_watchdog_and_telemetry(void **state)
@@ -167,6 +185,9 @@ static void test_watchdog_and_telemetry(void **state)
     assert_int_equal(t->frames_dropped, 1);
     assert_int_equal(t->model_version, app.model.version);
     assert_int_equal(t->header.sec, 1);
+    assert_int_equal(t->stop_reason, NAVHD_ACTION_REASON_STALE);
+    assert_int_equal(t->host_action_timeouts, 0); /* an on-board trip */
+    assert_int_equal(t->malformed_actions, 0);
 }
 
 /* A second model: the shipped blob with a new version and CRC, sent in chunks. */
@@ -344,11 +365,18 @@ static void test_onboard_mode_ignores_host_actions(void **state)
     assert_int_equal(host_board.right, 0);
     assert_int_equal(app.refused, 1);
     m = ranges(3.0f); /* and the model still answers frames */
+    host_board.now_ms = 600; /* the first Telemetry (1000 ms) then comes before the watchdog */
     send_msg(NAVHD_MSG_RANGE_ARRAY, 1, &m);
     navhd_app_poll(&app);
     assert_int_equal(take_frames(f, 4), 1);
     assert_int_equal(f[0].msg.action.source, NAVHD_ACTION_SOURCE_FIRMWARE);
     assert_int_equal(f[0].msg.action.reason, NAVHD_ACTION_REASON_GREEDY);
+    /* refused, not malformed: on board no host Action is judged, nothing stopped */
+    navhd_telemetry_t t = telemetry_at(1000);
+    assert_int_equal(t.stop_reason, NAVHD_TELEMETRY_STOP_REASON_NONE);
+    assert_int_equal(t.malformed_actions, 0);
+    assert_int_equal(t.host_action_timeouts, 0);
+    assert_int_equal(t.watchdog_trips, 0);
 }
 
 static void test_host_mode_obeys_fresh_actions_only(void **state)
@@ -390,6 +418,9 @@ static void test_host_mode_obeys_fresh_actions_only(void **state)
     assert_int_equal(f[0].type, NAVHD_MSG_TELEMETRY);
     assert_int_equal(f[0].msg.telemetry.watchdog_trips, 1);
     assert_int_equal(f[0].msg.telemetry.frames_dropped, 0);
+    assert_int_equal(f[0].msg.telemetry.stop_reason, NAVHD_ACTION_REASON_STALE);
+    assert_int_equal(f[0].msg.telemetry.host_action_timeouts, 1);
+    assert_int_equal(f[0].msg.telemetry.malformed_actions, 0);
     /* a host STOP is obeyed and leaves nothing for the watchdog */
     m = host_action(NAVHD_ACTION_FORWARD, NAVHD_ACTION_SOURCE_POLICY);
     send_msg(NAVHD_MSG_ACTION, 3, &m);
@@ -400,6 +431,7 @@ static void test_host_mode_obeys_fresh_actions_only(void **state)
     host_board.now_ms = 1600;
     navhd_app_poll(&app);
     assert_int_equal(app.watchdog_trips, 1);
+    assert_int_equal(telemetry_at(2000).host_action_timeouts, 1);
 }
 
 static void test_host_mode_malformed_action_stops(void **state)
@@ -424,6 +456,11 @@ static void test_host_mode_malformed_action_stops(void **state)
         assert_int_equal(f[0].msg.action.source, NAVHD_ACTION_SOURCE_FIRMWARE);
         assert_int_equal(app.refused, i + 1);
     }
+    navhd_telemetry_t t = telemetry_at(1000); /* says why the motors stopped, and how often */
+    assert_int_equal(t.stop_reason, NAVHD_ACTION_REASON_MALFORMED);
+    assert_int_equal(t.malformed_actions, 2);
+    assert_int_equal(t.host_action_timeouts, 0);
+    assert_int_equal(t.watchdog_trips, 0);
     /* a corrupt Action frame is no Action at all: counted, and the watchdog still stops */
     navhd_msg_t m = host_action(NAVHD_ACTION_FORWARD, NAVHD_ACTION_SOURCE_POLICY);
     send_msg(NAVHD_MSG_ACTION, 5, &m);
@@ -432,12 +469,17 @@ static void test_host_mode_malformed_action_stops(void **state)
     host_board_send(corrupt, sizeof corrupt);
     navhd_app_poll(&app);
     assert_int_equal(host_board.left, NAVHD_MOTOR_SPEED);
-    host_board.now_ms = 501;
+    host_board.now_ms = 1501;
     navhd_app_poll(&app);
     assert_int_equal(host_board.left, 0);
     frame_t f[4];
     assert_int_equal(take_frames(f, 4), 1);
     assert_int_equal(f[0].msg.action.reason, NAVHD_ACTION_REASON_STALE);
+    t = telemetry_at(2000);
+    assert_int_equal(t.stop_reason, NAVHD_ACTION_REASON_STALE); /* the latest stop's reason */
+    assert_int_equal(t.host_action_timeouts, 1);
+    assert_int_equal(t.watchdog_trips, 1);
+    assert_int_equal(t.malformed_actions, 2); /* the corrupt frame is a frame error instead */
 }
 
 static void test_drive_mode_switches_and_refusals(void **state)

@@ -10,6 +10,7 @@ the simulator.
 from __future__ import annotations
 
 from navhd.wire.messages import Action as _Action
+from navhd.wire.messages import Telemetry as _Telemetry
 
 STOP: int = _Action.STOP
 FORWARD: int = _Action.FORWARD
@@ -33,3 +34,17 @@ REASON_STALE: int = _Action.REASON_STALE
 REASON_MALFORMED: int = _Action.REASON_MALFORMED
 REASON_UNKNOWN: int = _Action.REASON_UNKNOWN
 REASON_COMMANDED: int = _Action.REASON_COMMANDED
+
+# Telemetry.stop_reason: why the firmware last stopped the motors by itself (an Action reason).
+STOP_REASON_NONE: int = _Telemetry.STOP_REASON_NONE  # no fail-safe STOP since boot
+_STOP_REASONS = {
+    STOP_REASON_NONE: "none",
+    REASON_STALE: "STALE (nothing fresh for the 500 ms watchdog)",
+    REASON_MALFORMED: "MALFORMED (a frame or host Action it refused)",
+    REASON_UNKNOWN: "UNKNOWN (too many NaN ranges)",
+}
+
+
+def stop_reason_text(reason: int) -> str:
+    """Telemetry.stop_reason in words: 'none', or the reason's name and what it means."""
+    return _STOP_REASONS.get(int(reason), f"reason {int(reason)}")

@@ -6,6 +6,7 @@ exactly `cols` characters), top to bottom:
 
     the key help (wrapped to the width, always kept)
     the action in force and how many were sent; the episode counters (from `transition`)
+    the robot's fail-safe, from its Telemetry (only once one came: a robot behind bridge_node)
     the nearest sonar echo
     the picture (`navhd.scene.text_view`, in the arena's aspect)
     the last lines of the node log (only with a log file and room for it)
@@ -26,7 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from navhd.actions import ACTION_NAMES
+from navhd.actions import ACTION_NAMES, STOP_REASON_NONE, stop_reason_text
 from navhd.scene import SceneState, text_view
 
 KEY_HELP = ("teleop: w/Up forward, a/Left forward-left, d/Right forward-right, "
@@ -40,12 +41,24 @@ _ROS_PREFIX = re.compile(r"\[(DEBUG|INFO|WARN|ERROR|FATAL)\] \[[\d.]+\] \[[^\]]*
 
 
 @dataclass
+class RobotFailSafe:
+    """The robot's fail-safe as its latest Telemetry reports it (navhd_msgs/Telemetry fields)."""
+
+    stop_reason: int = STOP_REASON_NONE
+    watchdog_trips: int = 0
+    host_action_timeouts: int = 0
+    malformed_actions: int = 0
+
+
+@dataclass
 class TeleopStatus:
-    """What teleop itself knows: the action in force and how many it has sent."""
+    """What teleop itself knows: the action in force and how many it has sent; and the robot's
+    fail-safe (None until a Telemetry came: the sim sends none)."""
 
     action: int = 0
     sent: int = 0
     log_path: str | None = None
+    robot: RobotFailSafe | None = None
 
 
 def clean(line: str) -> str:
@@ -55,13 +68,25 @@ def clean(line: str) -> str:
     return _ROS_PREFIX.sub(lambda m: "" if m[1] == "INFO" else f"{m[1]}: ", text)
 
 
+def robot_line(r: RobotFailSafe) -> str:
+    """Why the robot last stopped by itself, and how often its watchdog did."""
+    if r.stop_reason == STOP_REASON_NONE:
+        return f"robot: no fail-safe stop (watchdog trips {r.watchdog_trips})"
+    return (f"robot: last fail-safe STOP {stop_reason_text(r.stop_reason)}; host timeouts "
+            f"{r.host_action_timeouts}, malformed {r.malformed_actions}, "
+            f"watchdog trips {r.watchdog_trips}")
+
+
 def status_lines(scene: SceneState, status: TeleopStatus) -> list[str]:
     c = scene.counters
     name = ACTION_NAMES[status.action] if 0 <= status.action < len(ACTION_NAMES) else "?"
-    return [f"action {name}  (sent {status.sent})",
-            f"episode {c.episode} step {c.step}  reward {c.episode_reward:+.1f} "
-            f"(total {c.total_reward:+.1f})  episodes done {c.episodes_done}  "
-            f"collisions {c.collisions}"]
+    lines = [f"action {name}  (sent {status.sent})",
+             f"episode {c.episode} step {c.step}  reward {c.episode_reward:+.1f} "
+             f"(total {c.total_reward:+.1f})  episodes done {c.episodes_done}  "
+             f"collisions {c.collisions}"]
+    if status.robot is not None:
+        lines.append(robot_line(status.robot))
+    return lines
 
 
 def sonar_line(scene: SceneState) -> str:

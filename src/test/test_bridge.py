@@ -260,7 +260,8 @@ def test_a_vanished_port_is_reported_once_and_reopened_when_it_returns(pty_link)
 
 def test_a_firmware_speaking_another_protocol_is_refused(tmp_path):
     port = PtyPort(tmp_path)
-    fw = FakeFirmware(port, protocol_version=2)
+    other = Hello.PROTOCOL_VERSION + 1
+    fw = FakeFirmware(port, protocol_version=other)
     rec = Recorder()
     link = BridgeLink(LinkConfig(port.url, reconnect_min=0.05, reconnect_max=0.1), rec.events())
     link.start()
@@ -270,13 +271,14 @@ def test_a_firmware_speaking_another_protocol_is_refused(tmp_path):
         assert link.state is not LinkState.UP and not rec.of("up")
         downs = rec.of("down")
         assert len(downs) == 1 and downs[0].kind == "refused"
-        assert "protocol 2" in downs[0].detail and "bridge 1" in downs[0].detail
+        assert f"protocol {other}" in downs[0].detail
+        assert f"bridge {Hello.PROTOCOL_VERSION}" in downs[0].detail
     finally:
         link.close()
         fw.close()
         port.unplug()
     link = BridgeLink(LinkConfig(port.url, expected_sensors=8))
-    hello = Hello(protocol_version=1, num_sensors=16, num_actions=4)
+    hello = Hello(protocol_version=Hello.PROTOCOL_VERSION, num_sensors=16, num_actions=4)
     assert "takes 16 sensors" in link.mismatch(hello)
     hello.num_sensors = 0  # no model yet: a model update can still fix that
     assert link.mismatch(hello) is None

@@ -126,11 +126,31 @@ def test_encode_refuses_bad_fields():
         encode_frame(Hello.TYPE_ID, 0, Action())
 
 
+def test_telemetry_fail_safe_fields_round_trip():
+    # the last fields: a decoder that stopped at model_version would leave them behind
+    for reason in (Telemetry.STOP_REASON_NONE, Action.REASON_STALE, Action.REASON_MALFORMED,
+                   Action.REASON_UNKNOWN, 0xFF):
+        t = Telemetry(watchdog_trips=7, model_version=3, host_action_timeouts=5,
+                      malformed_actions=2**32 - 1, stop_reason=reason)
+        payload = t.encode()
+        assert len(payload) == Telemetry.MIN_SIZE == Telemetry.MAX_SIZE == 53
+        back = Telemetry.decode(payload)
+        assert (back.host_action_timeouts, back.malformed_actions, back.stop_reason) == (
+            5, 2**32 - 1, reason)
+        assert (back.watchdog_trips, back.model_version) == (7, 3)
+    assert Telemetry().stop_reason == Telemetry.STOP_REASON_NONE == 0
+    with pytest.raises(WireError):
+        Telemetry(stop_reason=256).encode()
+    with pytest.raises(WireError):  # a Telemetry of protocol 1 (44 bytes) is refused
+        Telemetry.decode(Telemetry().encode()[:44])
+
+
 def test_maximal_frames_fit_the_bound():
     big = [
         RangeArray(Stamp(-5, 1), 9, [1.2345] * 128),
         ModelChunk(1, 2, 3, 4, list(range(1, 193))),
-        Telemetry(uptime_ms=2**32 - 1),
+        Telemetry(uptime_ms=2**32 - 1, host_action_timeouts=2**32 - 1,
+                  malformed_actions=2**32 - 1, stop_reason=0xFF),
     ]
     for msg in big:
         wire = encode_frame(msg.TYPE_ID, 255, msg)

@@ -7,7 +7,8 @@
  * simulator; the first RangeArray received switches the loop to it). Every inference answers
  * with an Action frame carrying the frame's stamp. Telemetry goes out every
  * NAVHD_TELEMETRY_PERIOD_MS. When no valid inference happened for NAVHD_WATCHDOG_MS the motors
- * stop. ModelChunk frames assemble a new blob in a spare RAM slot; when the last chunk arrives
+ * stop; Telemetry's stop_reason says why the firmware last stopped them (this watchdog, a
+ * malformed frame or Action, too many unknown ranges), its counters how often. ModelChunk frames assemble a new blob in a spare RAM slot; when the last chunk arrives
  * and the blob's CRC-32 and shape check out the model swaps atomically (one pointer), otherwise
  * the running model stays; either way a Hello frame reports the model now running.
  *
@@ -49,9 +50,12 @@ typedef struct {
     uint8_t motors_on;
     uint8_t have_rx_seq;
     uint8_t last_rx_seq;
+    uint8_t stop_reason; /**< NAVHD_ACTION_REASON_* of the last fail-safe STOP (0: none yet) */
     uint32_t seq_gaps;
     uint32_t refused; /**< valid frames refused by the app (bad update chunk, ...) */
     uint32_t watchdog_trips;
+    uint32_t host_action_timeouts; /**< of watchdog_trips, those in host drive mode */
+    uint32_t malformed_actions;    /**< host Actions refused as malformed (host drive mode) */
     uint32_t motor_errors;
     uint32_t last_inference_ms;
     uint32_t last_sample_ms;

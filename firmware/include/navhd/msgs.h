@@ -31,7 +31,7 @@ typedef enum {
 #define NAVHD_MSG_MAX_PAYLOAD 525u
 
 /* ---- Hello (type 1) ---- */
-#define NAVHD_HELLO_PROTOCOL_VERSION 1u
+#define NAVHD_HELLO_PROTOCOL_VERSION 2u
 #define NAVHD_HELLO_MIN_SIZE 12u
 #define NAVHD_HELLO_MAX_SIZE 12u
 typedef struct {
@@ -104,8 +104,9 @@ navhd_status_t navhd_action_decode(navhd_action_t *msg, const uint8_t *buf,
                                       size_t len);
 
 /* ---- Telemetry (type 4) ---- */
-#define NAVHD_TELEMETRY_MIN_SIZE 44u
-#define NAVHD_TELEMETRY_MAX_SIZE 44u
+#define NAVHD_TELEMETRY_STOP_REASON_NONE 0u
+#define NAVHD_TELEMETRY_MIN_SIZE 53u
+#define NAVHD_TELEMETRY_MAX_SIZE 53u
 typedef struct {
     navhd_stamp_t header;
     uint32_t uptime_ms;
@@ -117,6 +118,9 @@ typedef struct {
     uint32_t crc_errors;
     uint32_t watchdog_trips;
     uint32_t model_version;
+    uint32_t host_action_timeouts;
+    uint32_t malformed_actions;
+    uint8_t stop_reason;
 } navhd_telemetry_t;
 
 /** Encode into buf[0..cap); *out_len = bytes written. NAVHD_ERR_BAD_LENGTH when a

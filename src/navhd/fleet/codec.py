@@ -10,6 +10,7 @@ row it came from, and which run of the actor process (a restarted actor is a new
 
 from __future__ import annotations
 
+import dataclasses
 import zlib
 from dataclasses import dataclass
 from typing import Any
@@ -154,13 +155,16 @@ class ActorTelemetry:
 def encode_telemetry(t: ActorTelemetry, stamp_ns: int) -> bytes:
     ts, _, _ = _types()
     u32 = 2**32 - 1
-    msg = ts.types[TELEMETRY](
+    cls = ts.types[TELEMETRY]
+    given = dict(
         header=_header(stamp_ns), uptime_ms=min(t.uptime_ms, u32), loop_period=t.step_period,
-        inference_instructions=0, inference_cycles=0,
         frames_received=min(t.transitions_put, u32),
-        frames_dropped=min(t.transitions_not_put, u32), crc_errors=0, watchdog_trips=0,
-        model_version=t.model_version)
-    return bytes(ts.serialize_cdr(msg, TELEMETRY))
+        frames_dropped=min(t.transitions_not_put, u32), model_version=t.model_version)
+    # The robot's fields (inference counts, CRC errors, the fail-safe's counters and stop_reason)
+    # mean nothing for an actor: 0, whichever of them this navhd_msgs defines.
+    zeros = {f.name: 0 for f in dataclasses.fields(cls)
+             if f.name not in given and f.default is dataclasses.MISSING}
+    return bytes(ts.serialize_cdr(cls(**given, **zeros), TELEMETRY))
 
 
 def decode_telemetry(payload: bytes) -> ActorTelemetry:

@@ -43,7 +43,7 @@ class Hello:
     TYPE_ID: ClassVar[int] = 1
     MIN_SIZE: ClassVar[int] = 12
     MAX_SIZE: ClassVar[int] = 12
-    PROTOCOL_VERSION: ClassVar[int] = 1
+    PROTOCOL_VERSION: ClassVar[int] = 2
 
     protocol_version: int = 0
     firmware_version: int = 0
@@ -193,8 +193,9 @@ class Telemetry:
     """navhd_msgs/Telemetry as the serial link carries it (type 4)."""
 
     TYPE_ID: ClassVar[int] = 4
-    MIN_SIZE: ClassVar[int] = 44
-    MAX_SIZE: ClassVar[int] = 44
+    MIN_SIZE: ClassVar[int] = 53
+    MAX_SIZE: ClassVar[int] = 53
+    STOP_REASON_NONE: ClassVar[int] = 0
 
     header: Stamp = field(default_factory=Stamp)
     uptime_ms: int = 0
@@ -206,6 +207,9 @@ class Telemetry:
     crc_errors: int = 0
     watchdog_trips: int = 0
     model_version: int = 0
+    host_action_timeouts: int = 0
+    malformed_actions: int = 0
+    stop_reason: int = 0
 
     def encode(self) -> bytes:
         parts: list[bytes] = []
@@ -219,6 +223,9 @@ class Telemetry:
         parts.append(_pack("<I", self.crc_errors))
         parts.append(_pack("<I", self.watchdog_trips))
         parts.append(_pack("<I", self.model_version))
+        parts.append(_pack("<I", self.host_action_timeouts))
+        parts.append(_pack("<I", self.malformed_actions))
+        parts.append(_pack("<B", self.stop_reason))
         return b"".join(parts)
 
     @classmethod
@@ -247,6 +254,12 @@ class Telemetry:
         off += 4
         (msg.model_version,) = _unpack("<I", buf, off)
         off += 4
+        (msg.host_action_timeouts,) = _unpack("<I", buf, off)
+        off += 4
+        (msg.malformed_actions,) = _unpack("<I", buf, off)
+        off += 4
+        (msg.stop_reason,) = _unpack("<B", buf, off)
+        off += 1
         if off != len(buf):
             raise WireError(Status.BAD_LENGTH, "payload longer than its fields")
         return msg
