@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Telemetry.msg"
   "msg/Hello.msg"
   "msg/DriveMode.msg"
+  "msg/AdaptCommand.msg"
   DEPENDENCIES std_msgs
 )
 

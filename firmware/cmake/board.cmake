@@ -38,7 +38,8 @@ endfunction()
 
 enable_language(ASM)
 set(NAVHD_KERNELS src/infer_m4.S src/sin_table.c)
-set(NAVHD_SUPPORT src/infer.c src/crc32.c src/cobs.c src/frame.c src/msgs.c src/model.c src/app.c)
+set(NAVHD_SUPPORT src/infer.c src/crc32.c src/cobs.c src/frame.c src/msgs.c src/model.c src/app.c
+    src/adapt.c)
 
 if(NAVHD_BOARD STREQUAL "nrf52833")
     set(NAVHD_BOARD_SOURCES boards/nrf52833/hal_nrf52833.c)

@@ -76,8 +76,10 @@ navhd_status_t navhd_app_decide(navhd_app_t *app, const navhd_range_array_t *ran
     }
     int16_t s[NAVHD_MAX_D];
     unsigned unknown = 0;
+    uint16_t nearest = NAVHD_RANGE_INVALID; /* the reward's: valid readings only */
     for (uint16_t j = 0; j < m->d; ++j) {
         uint16_t mm = navhd_range_m_to_mm(ranges->ranges[j]);
+        if (mm < nearest) nearest = mm;
         if (mm == NAVHD_RANGE_INVALID) {
             unknown++;
             mm = NAVHD_RANGE_TOO_CLOSE; /* an unknown sensor reads as an obstacle */
@@ -90,9 +92,13 @@ navhd_status_t navhd_app_decide(navhd_app_t *app, const navhd_range_array_t *ran
     }
     int32_t scores[NAVHD_MAX_K];
     uint8_t best = 0;
+    navhd_adapt_t *ad = &app->adapt;
     uint32_t c0 = hal_cycles();
-    navhd_status_t st = navhd_infer(m, s, m->d, scores, m->k, &best);
+    navhd_status_t st = ad->active
+                            ? navhd_infer_keep(m, s, scores, &best, navhd_adapt_next_h(ad))
+                            : navhd_infer(m, s, m->d, scores, m->k, &best);
     app->last_cycles = hal_cycles() - c0;
+    app->last_min_mm = nearest;
     if (st != NAVHD_OK) {
         action->reason = NAVHD_ACTION_REASON_MALFORMED;
         return st;
@@ -102,7 +108,28 @@ navhd_status_t navhd_app_decide(navhd_app_t *app, const navhd_range_array_t *ran
     }
     action->action = best;
     action->reason = NAVHD_ACTION_REASON_GREEDY;
+    if (ad->active) navhd_adapt_decided(ad, ranges->header.sec, ranges->header.nanosec, scores,
+                                        best);
     return NAVHD_OK;
+}
+
+/* The answer to an AdaptCommand, and the news of an automatic rollback. */
+static void send_adapt_status(navhd_app_t *app)
+{
+    const navhd_adapt_t *ad = &app->adapt;
+    navhd_adapt_command_t *c = &app->tx.adapt_command;
+    memset(c, 0, sizeof *c);
+    c->command = ad->active ? ad->cfg.mode : 0u;
+    c->rate = ad->cfg.rate;
+    c->max_step = ad->cfg.max_step;
+    c->close_mm = ad->cfg.close_mm;
+    c->rollback_below = ad->cfg.rollback_below_q8;
+    c->updates = ad->updates;
+    c->refused = ad->refused;
+    c->frames = ad->frames;
+    c->reward_avg = ad->reward_avg_q8;
+    c->rolled_back = ad->rolled_back;
+    send(app, NAVHD_MSG_ADAPT_COMMAND);
 }
 
 static void act_on(navhd_app_t *app, const navhd_range_array_t *ranges)
@@ -120,6 +147,9 @@ static void act_on(navhd_app_t *app, const navhd_range_array_t *ranges)
     drive(app, action.action);
     app->tx.action = action;
     send(app, NAVHD_MSG_ACTION);
+    /* Learning after the Action is out: it never delays a decision or a fail-safe STOP. */
+    if (st == NAVHD_OK && navhd_adapt_observe(&app->adapt, &app->model, app->last_min_mm))
+        send_adapt_status(app);
 }
 
 static void reject_update(navhd_app_t *app)
@@ -138,6 +168,7 @@ static void on_chunk(navhd_app_t *app, const navhd_model_chunk_t *c)
 {
     navhd_update_t *u = &app->update;
     if (c->offset == 0) {
+        app->reading = 0; /* the spare slot is the transfer's now */
         if (c->total_size == 0 || c->total_size > NAVHD_MODEL_BLOB_MAX) {
             reject_update(app);
             return;
@@ -168,6 +199,7 @@ static void on_chunk(navhd_app_t *app, const navhd_model_chunk_t *c)
     }
     /* The swap: the loop is single-threaded, so between two frames the model is either the old
      * one or the new one, never half of each. The old RAM slot becomes the next spare. */
+    navhd_adapt_forget(&app->adapt); /* the new model's own C runs */
     app->model = candidate;
     app->model_blob = slot;
     send_hello(app);
@@ -191,7 +223,15 @@ static void fail_safe_stop(navhd_app_t *app, uint8_t reason)
 static void on_host_action(navhd_app_t *app, const navhd_action_t *a)
 {
     if (app->drive != NAVHD_DRIVE_MODE_HOST) {
-        app->refused++; /* on-board mode: the model drives, host Actions are not obeyed */
+        /* on-board mode: the model drives, host Actions are not obeyed; while it learns from
+         * labels, a commanded one is a label for the decision it names (its stamp) */
+        if (!((app->adapt.cfg.mode & NAVHD_ADAPT_IMITATION) && app->adapt.active &&
+              a->reason == NAVHD_ACTION_REASON_COMMANDED &&
+              a->source != NAVHD_ACTION_SOURCE_FIRMWARE))
+            app->refused++;
+        else
+            (void)navhd_adapt_label(&app->adapt, &app->model, a->header.sec, a->header.nanosec,
+                                    a->action);
         return;
     }
     /* A host cannot speak for the firmware: such an Action is as malformed as a bad action. */
@@ -217,6 +257,50 @@ static void on_drive_mode(navhd_app_t *app, uint8_t mode)
     send(app, NAVHD_MSG_DRIVE_MODE);
 }
 
+static void on_adapt(navhd_app_t *app, const navhd_adapt_command_t *c)
+{
+    navhd_adapt_t *ad = &app->adapt;
+    uint8_t *spare = spare_slot(app);
+    if (c->command >= 1u && c->command <= 3u) {
+        const navhd_adapt_config_t cfg = {c->command, c->rate, c->max_step, c->close_mm,
+                                          c->rollback_below};
+        if (app->model_blob == NULL || navhd_adapt_start(ad, &app->model, &cfg) != NAVHD_OK)
+            app->refused++;
+    } else if (c->command == NAVHD_ADAPT_COMMAND_OFF) {
+        navhd_adapt_stop(ad);
+    } else if (c->command == NAVHD_ADAPT_COMMAND_ROLLBACK) {
+        navhd_adapt_rollback(ad, &app->model);
+    } else if (c->command == NAVHD_ADAPT_COMMAND_READ && app->model_blob != NULL) {
+        const navhd_model_t *m = &app->model;
+        app->read_total = (uint32_t)navhd_blob_size(m->n, m->d, m->k);
+        app->update.active = 0; /* a read-back takes the spare slot from a transfer */
+        app->reading = navhd_adapt_snapshot(m, app->model_blob, app->read_total, spare) ==
+                       NAVHD_OK;
+        app->read_offset = 0;
+        app->read_crc32 = navhd_crc32_update(0, spare, app->read_total);
+    } else if (c->command != NAVHD_ADAPT_COMMAND_STATUS) {
+        app->refused++;
+    }
+    send_adapt_status(app);
+}
+
+/* One ModelChunk of the read-back per pass of the loop: the watchdog runs between them. */
+static void send_read_chunk(navhd_app_t *app)
+{
+    navhd_model_chunk_t *c = &app->tx.model_chunk;
+    uint32_t left = app->read_total - app->read_offset;
+    c->model_version = app->model.version;
+    c->total_size = app->read_total;
+    c->offset = app->read_offset;
+    c->crc32 = app->read_crc32;
+    c->data_count = (uint8_t)(left < NAVHD_MODEL_CHUNK_MAX_CHUNK ? left
+                                                                 : NAVHD_MODEL_CHUNK_MAX_CHUNK);
+    memcpy(c->data, spare_slot(app) + app->read_offset, c->data_count);
+    app->read_offset += c->data_count;
+    app->reading = app->read_offset < app->read_total;
+    send(app, NAVHD_MSG_MODEL_CHUNK);
+}
+
 static void on_frame(navhd_app_t *app)
 {
     if (app->have_rx_seq) app->seq_gaps += (uint8_t)(app->dec.seq - app->last_rx_seq - 1u);
@@ -234,6 +318,7 @@ static void on_frame(navhd_app_t *app)
     case NAVHD_MSG_ACTION: on_host_action(app, &app->rx.action); break;
     case NAVHD_MSG_DRIVE_MODE: on_drive_mode(app, app->rx.drive_mode.mode); break;
     case NAVHD_MSG_MODEL_CHUNK: on_chunk(app, &app->rx.model_chunk); break;
+    case NAVHD_MSG_ADAPT_COMMAND: on_adapt(app, &app->rx.adapt_command); break;
     case NAVHD_MSG_HELLO: send_hello(app); break;
     default: app->refused++; break; /* Telemetry is ours to send, not to receive */
     }
@@ -303,6 +388,7 @@ void navhd_app_poll(navhd_app_t *app)
         navhd_status_t st = navhd_frame_feed(&app->dec, byte, &app->rx);
         if (st == NAVHD_OK) on_frame(app);
     }
+    if (app->reading) send_read_chunk(app);
     uint32_t now = hal_millis();
     if (!app->host_driven && hal_has_sensors() &&
         now - app->last_sample_ms >= NAVHD_SAMPLE_PERIOD_MS) {

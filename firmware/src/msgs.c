@@ -68,6 +68,19 @@ static const field_t fields_drive_mode[] = {
     {offsetof(navhd_drive_mode_t, mode), 1, 1, NO_COUNT},
 };
 _Static_assert(offsetof(navhd_drive_mode_t, mode) < NO_COUNT, "DriveMode: field offsets must fit uint8");
+static const field_t fields_adapt_command[] = {
+    {offsetof(navhd_adapt_command_t, command), 1, 3, NO_COUNT}, /* command..max_step: 3 fields */
+    {offsetof(navhd_adapt_command_t, close_mm), 2, 2, NO_COUNT}, /* close_mm..rollback_below: 2 fields */
+    {offsetof(navhd_adapt_command_t, updates), 4, 4, NO_COUNT}, /* updates..reward_avg: 4 fields */
+    {offsetof(navhd_adapt_command_t, rolled_back), 1, 1, NO_COUNT},
+};
+_Static_assert(offsetof(navhd_adapt_command_t, max_step) + sizeof(((const navhd_adapt_command_t *)0)->max_step) == offsetof(navhd_adapt_command_t, command) + 3 * 1,
+               "AdaptCommand: command..max_step must lie back to back");
+_Static_assert(offsetof(navhd_adapt_command_t, rollback_below) + sizeof(((const navhd_adapt_command_t *)0)->rollback_below) == offsetof(navhd_adapt_command_t, close_mm) + 2 * 2,
+               "AdaptCommand: close_mm..rollback_below must lie back to back");
+_Static_assert(offsetof(navhd_adapt_command_t, reward_avg) + sizeof(((const navhd_adapt_command_t *)0)->reward_avg) == offsetof(navhd_adapt_command_t, updates) + 4 * 4,
+               "AdaptCommand: updates..reward_avg must lie back to back");
+_Static_assert(offsetof(navhd_adapt_command_t, rolled_back) < NO_COUNT, "AdaptCommand: field offsets must fit uint8");
 
 static const schema_t *schema(uint8_t type)
 {
@@ -78,6 +91,7 @@ static const schema_t *schema(uint8_t type)
         {fields_telemetry, 2, NAVHD_TELEMETRY_MIN_SIZE},
         {fields_model_chunk, 2, NAVHD_MODEL_CHUNK_MIN_SIZE},
         {fields_drive_mode, 1, NAVHD_DRIVE_MODE_MIN_SIZE},
+        {fields_adapt_command, 4, NAVHD_ADAPT_COMMAND_MIN_SIZE},
     };
     if (type == 0 || type > sizeof schemas / sizeof schemas[0]) return NULL;
     return &schemas[type - 1];
@@ -213,5 +227,19 @@ navhd_status_t navhd_drive_mode_decode(navhd_drive_mode_t *msg, const uint8_t *b
     navhd_msg_t tmp;
     navhd_status_t st = navhd_msg_decode(NAVHD_MSG_DRIVE_MODE, &tmp, buf, len);
     *msg = tmp.drive_mode;
+    return st;
+}
+
+navhd_status_t navhd_adapt_command_encode(const navhd_adapt_command_t *msg, uint8_t *buf, size_t cap,
+                                  size_t *out_len)
+{
+    return navhd_msg_encode(NAVHD_MSG_ADAPT_COMMAND, (const navhd_msg_t *)(const void *)msg, buf, cap,
+                            out_len);
+}
+navhd_status_t navhd_adapt_command_decode(navhd_adapt_command_t *msg, const uint8_t *buf, size_t len)
+{
+    navhd_msg_t tmp;
+    navhd_status_t st = navhd_msg_decode(NAVHD_MSG_ADAPT_COMMAND, &tmp, buf, len);
+    *msg = tmp.adapt_command;
     return st;
 }

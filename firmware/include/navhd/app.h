@@ -12,6 +12,12 @@
  * and the blob's CRC-32 and shape check out the model swaps atomically (one pointer), otherwise
  * the running model stays; either way a Hello frame reports the model now running.
  *
+ * On-board learning (adapt.h) is off at boot; an AdaptCommand frame switches it on (imitation:
+ * host Actions of reason COMMANDED in on-board mode are labels, never obeyed; reinforcement:
+ * the on-board reward), off, rolls C back, or reads the running model back (ModelChunk frames
+ * to the host, one per pass of the loop from a snapshot in the spare slot). Updates run after
+ * the Action of their frame was sent; the fail-safes are decided before any of it.
+ *
  * Ranges on the wire are float32 metres (REP 117); inside, millimetres (uint16) and Q15.
  */
 #ifndef NAVHD_APP_H
@@ -20,6 +26,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "navhd/adapt.h"
 #include "navhd/frame.h"
 #include "navhd/model.h"
 
@@ -63,6 +70,12 @@ typedef struct {
     uint32_t inferences_since_report;
     uint32_t first_inference_ms; /**< of the current report window */
     uint32_t last_cycles;
+    uint16_t last_min_mm;  /**< nearest valid range of the last frame decided on */
+    uint8_t reading;       /**< a read-back (AdaptCommand READ) is being sent */
+    uint32_t read_offset;  /**< next byte of the read-back snapshot to send */
+    uint32_t read_total;
+    uint32_t read_crc32;
+    navhd_adapt_t adapt;   /**< on-board learning of C (off at boot) */
     navhd_msg_t rx;
     navhd_msg_t tx;
     navhd_frame_decoder_t dec;

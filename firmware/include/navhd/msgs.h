@@ -25,6 +25,7 @@ typedef enum {
     NAVHD_MSG_TELEMETRY = 4,
     NAVHD_MSG_MODEL_CHUNK = 5,
     NAVHD_MSG_DRIVE_MODE = 6,
+    NAVHD_MSG_ADAPT_COMMAND = 7,
 } navhd_msg_type_t;
 
 /** Largest payload of any carried message, bytes. */
@@ -170,6 +171,37 @@ navhd_status_t navhd_drive_mode_encode(const navhd_drive_mode_t *msg, uint8_t *b
 navhd_status_t navhd_drive_mode_decode(navhd_drive_mode_t *msg, const uint8_t *buf,
                                       size_t len);
 
+/* ---- AdaptCommand (type 7) ---- */
+#define NAVHD_ADAPT_COMMAND_OFF 0u
+#define NAVHD_ADAPT_COMMAND_IMITATION 1u
+#define NAVHD_ADAPT_COMMAND_REINFORCE 2u
+#define NAVHD_ADAPT_COMMAND_ROLLBACK 8u
+#define NAVHD_ADAPT_COMMAND_READ 9u
+#define NAVHD_ADAPT_COMMAND_STATUS 10u
+#define NAVHD_ADAPT_COMMAND_MAX_STEP 8u
+#define NAVHD_ADAPT_COMMAND_MIN_SIZE 24u
+#define NAVHD_ADAPT_COMMAND_MAX_SIZE 24u
+typedef struct {
+    uint8_t command;
+    uint8_t rate;
+    uint8_t max_step;
+    uint16_t close_mm;
+    int16_t rollback_below;
+    uint32_t updates;
+    uint32_t refused;
+    uint32_t frames;
+    int32_t reward_avg;
+    uint8_t rolled_back;
+} navhd_adapt_command_t;
+
+/** Encode into buf[0..cap); *out_len = bytes written. NAVHD_ERR_BAD_LENGTH when a
+ *  count exceeds its bound, NAVHD_ERR_NO_SPACE when cap is too small. */
+navhd_status_t navhd_adapt_command_encode(const navhd_adapt_command_t *msg, uint8_t *buf,
+                                      size_t cap, size_t *out_len);
+/** Decode exactly len bytes; NAVHD_ERR_BAD_LENGTH unless len matches the counts. */
+navhd_status_t navhd_adapt_command_decode(navhd_adapt_command_t *msg, const uint8_t *buf,
+                                      size_t len);
+
 /** Any carried message, tagged by navhd_msg_type_t. */
 typedef union {
     navhd_hello_t hello;
@@ -178,6 +210,7 @@ typedef union {
     navhd_telemetry_t telemetry;
     navhd_model_chunk_t model_chunk;
     navhd_drive_mode_t drive_mode;
+    navhd_adapt_command_t adapt_command;
 } navhd_msg_t;
 
 /** Decode a payload of the given type; NAVHD_ERR_UNKNOWN_TYPE for a type not above. */

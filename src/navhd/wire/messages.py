@@ -346,7 +346,85 @@ class DriveMode:
         return msg
 
 
-WireMessage: TypeAlias = Hello | RangeArray | Action | Telemetry | ModelChunk | DriveMode
+@dataclass
+class AdaptCommand:
+    """navhd_msgs/AdaptCommand as the serial link carries it (type 7)."""
+
+    TYPE_ID: ClassVar[int] = 7
+    MIN_SIZE: ClassVar[int] = 24
+    MAX_SIZE: ClassVar[int] = 24
+    OFF: ClassVar[int] = 0
+    IMITATION: ClassVar[int] = 1
+    REINFORCE: ClassVar[int] = 2
+    ROLLBACK: ClassVar[int] = 8
+    READ: ClassVar[int] = 9
+    STATUS: ClassVar[int] = 10
+    MAX_STEP: ClassVar[int] = 8
+
+    command: int = 0
+    rate: int = 0
+    max_step: int = 0
+    close_mm: int = 0
+    rollback_below: int = 0
+    updates: int = 0
+    refused: int = 0
+    frames: int = 0
+    reward_avg: int = 0
+    rolled_back: int = 0
+
+    def encode(self) -> bytes:
+        parts: list[bytes] = []
+        parts.append(_pack("<B", self.command))
+        parts.append(_pack("<B", self.rate))
+        parts.append(_pack("<B", self.max_step))
+        parts.append(_pack("<H", self.close_mm))
+        parts.append(_pack("<h", self.rollback_below))
+        parts.append(_pack("<I", self.updates))
+        parts.append(_pack("<I", self.refused))
+        parts.append(_pack("<I", self.frames))
+        parts.append(_pack("<i", self.reward_avg))
+        parts.append(_pack("<B", self.rolled_back))
+        return b"".join(parts)
+
+    @classmethod
+    def decode(cls, buf: bytes) -> AdaptCommand:
+        buf = bytes(buf)
+        off = 0
+        msg = cls()
+        (msg.command,) = _unpack("<B", buf, off)
+        off += 1
+        (msg.rate,) = _unpack("<B", buf, off)
+        off += 1
+        (msg.max_step,) = _unpack("<B", buf, off)
+        off += 1
+        (msg.close_mm,) = _unpack("<H", buf, off)
+        off += 2
+        (msg.rollback_below,) = _unpack("<h", buf, off)
+        off += 2
+        (msg.updates,) = _unpack("<I", buf, off)
+        off += 4
+        (msg.refused,) = _unpack("<I", buf, off)
+        off += 4
+        (msg.frames,) = _unpack("<I", buf, off)
+        off += 4
+        (msg.reward_avg,) = _unpack("<i", buf, off)
+        off += 4
+        (msg.rolled_back,) = _unpack("<B", buf, off)
+        off += 1
+        if off != len(buf):
+            raise WireError(Status.BAD_LENGTH, "payload longer than its fields")
+        return msg
+
+
+WireMessage: TypeAlias = (
+    Hello
+    | RangeArray
+    | Action
+    | Telemetry
+    | ModelChunk
+    | DriveMode
+    | AdaptCommand
+)
 """Any message the serial link carries."""
 
 MESSAGES: dict[int, type[WireMessage]] = {
@@ -356,4 +434,5 @@ MESSAGES: dict[int, type[WireMessage]] = {
     4: Telemetry,
     5: ModelChunk,
     6: DriveMode,
+    7: AdaptCommand,
 }

@@ -34,6 +34,7 @@ WIRE_MESSAGES: dict[str, int] = {
     "Telemetry": 4,
     "ModelChunk": 5,
     "DriveMode": 6,  # new type, old frames unchanged: no protocol bump (old firmware refuses it)
+    "AdaptCommand": 7,  # new type, as DriveMode: an older firmware refuses it as UNKNOWN_TYPE
 }
 
 # .msg type -> (C type, struct format char, size in bytes)
@@ -571,7 +572,11 @@ def gen_python(msgs: list[Message]) -> str:
         )
         out.append("        return msg")
         out.append("")
-    out += ["", "WireMessage: TypeAlias = " + " | ".join(m.name for m in msgs)]
+    alias = "WireMessage: TypeAlias = " + " | ".join(m.name for m in msgs)
+    if len(alias) > 99:  # ruff's line length: one member a line
+        alias = ("WireMessage: TypeAlias = (\n    "
+                 + "\n    | ".join(m.name for m in msgs) + "\n)")
+    out += ["", alias]
     out += ['"""Any message the serial link carries."""', ""]
     out += ["MESSAGES: dict[int, type[WireMessage]] = {"]
     for m in msgs:
