@@ -1,7 +1,9 @@
 """`navhd fleet`: a zenoh router, one learner and N actor processes on this host (docs/FLEET.md).
 
 Secure by default like `navhd bringup`: the learner signs with the workspace key and the actors
-trust only its public key; `--insecure` is the development switch. Prints a status line every
+trust only its public key; `--insecure` is the development switch. `--tls [DIR]` runs every
+process over mutual TLS with its own password and the router's ACL, on the configs
+`navhd keys zenoh --fleet-actors actor0,...` rendered into DIR. Prints a status line every
 few seconds, restarts an actor that dies (`--restart`), and stops everything after `--seconds`
 (0: at Ctrl-C). Across machines, run the three roles by hand (docs/FLEET.md).
 """
@@ -16,6 +18,7 @@ import time
 from pathlib import Path
 
 from navhd.fleet.stats import read_json
+from navhd_bringup.cli.keys import DEFAULT_ZENOH_DIR
 from navhd_bringup.fleet.launch import LEARNER, ROUTER, Fleet, FleetPlan
 from navhd_bringup.security import workspace_keys
 
@@ -33,6 +36,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--restart", action="store_true", help="start again an actor that dies")
     p.add_argument("--insecure", action="store_true",
                    help="unsigned ModelUpdates, taken by every actor (development only)")
+    p.add_argument("--tls", nargs="?", const=str(DEFAULT_ZENOH_DIR), default="", metavar="DIR",
+                   help="run over the mutual-TLS configs and ACL that `navhd keys zenoh "
+                        "--fleet-actors actor0,...` rendered into DIR (default "
+                        f"{DEFAULT_ZENOH_DIR}); the router listens where they say, not on "
+                        "--host/--port")
     p.add_argument("--learner-arg", action="append", default=[],
                    help="passed to the learner, e.g. --learner-arg=--publish-every=100")
     p.add_argument("--actor-arg", action="append", default=[], help="passed to every actor")
@@ -64,19 +72,25 @@ def run(args: argparse.Namespace) -> int:
                      seed=args.seed, host=args.host, port=args.port, zenohd=args.zenohd,
                      signing_key=signing_key, trusted_keys=trusted,
                      allow_unsigned=args.insecure, learner_args=list(args.learner_arg),
-                     actor_args=list(args.actor_arg))
+                     actor_args=list(args.actor_arg), tls=args.tls)
+    try:
+        fleet = Fleet(plan)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"error: --tls: {exc}")
+        return 2
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     end = time.monotonic() + args.seconds if args.seconds > 0 else float("inf")
-    with Fleet(plan) as fleet:
+    with fleet:
         try:
             fleet.start()
         except RuntimeError as exc:
             print(f"error: {exc} (see {plan.out}/logs/)")
             return 1
-        print(f"fleet: router on {plan.endpoint}, a learner, {plan.actors} actors; logs and "
-              f"counters in {plan.out}")
+        link = f"mutual TLS and the ACL of {plan.tls}" if plan.tls else "plain tcp"
+        print(f"fleet: router on {fleet.endpoint} ({link}), a learner, {plan.actors} actors; "
+              f"logs and counters in {plan.out}")
         while not stop.wait(min(args.status_every, max(0.0, end - time.monotonic()))):
             if time.monotonic() >= end:
                 break

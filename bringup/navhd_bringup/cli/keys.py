@@ -4,8 +4,11 @@
     navhd keys sign FILE [--key KEY] [--version V] [--format checkpoint|fixed_point]
                                                   sign a checkpoint or firmware blob: FILE.sig
     navhd keys zenoh [--out .navhd/zenoh] [--host 127.0.0.1] [--port 7447] [--robot NAME]
+                     [--fleet-actors actor0,actor1,...]
                                                   the zenoh link's CA, certificates, passwords
-                                                  and the router's / clients' configs
+                                                  and the router's / clients' configs; with
+                                                  --fleet-actors also the fleet's identities
+                                                  (each actor, the learner) and their ACL
 
 Both default to folders under the current directory (the workspace root); `.navhd/` is git-
 ignored. Nothing is overwritten unless --force is given. docs/SECURITY.md says which file goes
@@ -56,8 +59,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     z.add_argument("--deploy-dir", type=Path, default=None,
                    help="the folder the configs name for the files, when they are copied there "
                         "(e.g. /etc/navhd/zenoh); default: --out")
+    z.add_argument("--fleet-actors", type=_names, default=(), metavar="A,B,...",
+                   help="the fleet's actor names (navhd fleet --tls names them actor0, "
+                        "actor1, ...): a certificate, password and config each, one for the "
+                        "learner, and the router's fleet ACL (docs/FLEET.md)")
     z.add_argument("--templates", type=Path, default=None,
-                   help="folder of router/bridge/operator/viewer.json5 "
+                   help="folder of router/bridge/operator/viewer/fleet_client_tls.json5 "
                         "(default: the shipped ones)")
     z.add_argument("--force", action="store_true", help="replace an existing set")
 
@@ -111,7 +118,8 @@ def _zenoh(args: argparse.Namespace) -> int:
 
     link = make_zenoh_link(args.out, args.templates or templates_dir(), host=args.host,
                            port=args.port, robot=args.robot, deploy_dir=args.deploy_dir,
-                           days=args.days, overwrite=args.force)
+                           days=args.days, overwrite=args.force,
+                           fleet_actors=args.fleet_actors)
     print(json.dumps({
         "folder": str(link.folder),
         "endpoint": link.endpoint,
@@ -120,6 +128,11 @@ def _zenoh(args: argparse.Namespace) -> int:
         "users_file": str(link.users_file),
     }))
     return 0
+
+
+def _names(text: str) -> tuple[str, ...]:
+    """'a0,a1, a2' -> ('a0', 'a1', 'a2'); the names are judged by make_zenoh_link."""
+    return tuple(n.strip() for n in text.split(",") if n.strip())
 
 
 def templates_dir() -> Path:

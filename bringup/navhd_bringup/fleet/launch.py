@@ -3,8 +3,9 @@
 The router is `zenohd` when a path to it is given (what a real deployment runs), else the
 router-mode Python session `navhd.fleet.router`; the learner and the actors are zenoh clients of
 it, so the same processes run unchanged across machines when they are given the router's
-endpoint instead (docs/FLEET.md). Each process logs to `<out>/logs/<name>.log` and keeps its
-counters in `<out>/<name>.json`.
+endpoint instead (docs/FLEET.md). With `tls` every process runs on its own config from a set
+`navhd keys zenoh --fleet-actors` rendered: mutual TLS, a password each, the router's ACL.
+Each process logs to `<out>/logs/<name>.log` and keeps its counters in `<out>/<name>.json`.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from navhd.security.zenoh_tls import fleet_configs, listen_endpoint
+
 ROUTER, LEARNER = "router", "learner"
 
 
@@ -30,6 +33,14 @@ def free_port(host: str = "127.0.0.1") -> int:
     with socket.socket() as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
+
+
+def host_port(endpoint: str) -> tuple[str, int]:
+    """("127.0.0.1", 7447) of tcp/127.0.0.1:7447 or tls/127.0.0.1:7447, ("::1", 7447) of
+    tls/[::1]:7447."""
+    address = endpoint.split("/", 1)[1]
+    host, port = address.rsplit(":", 1)
+    return host.strip("[]"), int(port)
 
 
 def wait_for_port(host: str, port: int, timeout: float, proc: subprocess.Popen) -> None:
@@ -68,9 +79,15 @@ class FleetPlan:
     """Extra `python -m navhd.fleet.learner` flags, e.g. ['--publish-every', '100']."""
     actor_args: list[str] = field(default_factory=list)
     python: str = sys.executable
+    tls: str = ""
+    """Folder of a set from `navhd keys zenoh --fleet-actors actor0,actor1,...`: each process
+    runs on its config there, the router on its router.json5 (whose endpoint replaces host and
+    port); '' = plain tcp."""
 
     @property
     def endpoint(self) -> str:
+        if self.tls:
+            return listen_endpoint(Path(self.tls) / f"{ROUTER}.json5")
         return f"tcp/{self.host}:{self.port}"
 
 
@@ -81,10 +98,19 @@ class Fleet:
         if plan.actors < 0:
             raise ValueError(f"actors must be >= 0, got {plan.actors}")
         self.plan = plan
+        # checked before anything is made: FileNotFoundError says how to make a missing set
+        self.tls_configs = fleet_configs(plan.tls, self.actor_names()) if plan.tls else {}
+        self.endpoint = plan.endpoint
         self.out = Path(plan.out)
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
         self.restarts: dict[str, int] = {}
+
+    def zenoh_args(self, name: str) -> list[str]:
+        """How process `name` reaches the router: its TLS config, or the plain endpoint."""
+        if self.tls_configs:
+            return ["--zenoh-config", str(self.tls_configs[name])]
+        return ["--connect", self.endpoint]
 
     def stats_path(self, name: str) -> Path:
         return self.out / f"{name}.json"
@@ -102,16 +128,19 @@ class Fleet:
 
     def start_router(self, timeout: float = 60.0) -> None:
         p = self.plan
+        config = self.tls_configs.get(ROUTER)
         if p.zenohd:
-            argv = [p.zenohd, "--listen", p.endpoint, "--no-multicast-scouting"]
+            argv = ([p.zenohd, "-c", str(config)] if config else
+                    [p.zenohd, "--listen", self.endpoint, "--no-multicast-scouting"])
         else:
-            argv = [p.python, "-m", "navhd.fleet.router", "--listen", p.endpoint]
-        wait_for_port(p.host, p.port, timeout, self._spawn(ROUTER, argv))
+            argv = [p.python, "-m", "navhd.fleet.router",
+                    *(["--zenoh-config", str(config)] if config else ["--listen", self.endpoint])]
+        wait_for_port(*host_port(self.endpoint), timeout, self._spawn(ROUTER, argv))
 
     def start_learner(self) -> None:
         p = self.plan
         argv = [p.python, "-m", "navhd.fleet.learner", "--out", str(self.out / "learner"),
-                "--connect", p.endpoint, "--seed", str(p.seed),
+                *self.zenoh_args(LEARNER), "--seed", str(p.seed),
                 "--stats", str(self.stats_path(LEARNER)), *p.learner_args]
         if p.signing_key:
             argv += ["--signing-key", p.signing_key]
@@ -121,7 +150,7 @@ class Fleet:
         p = self.plan
         name = actor_name(i)
         argv = [p.python, "-m", "navhd_bringup.fleet.actor", "--name", name,
-                "--connect", p.endpoint, "--num-envs", str(p.num_envs),
+                *self.zenoh_args(name), "--num-envs", str(p.num_envs),
                 "--seed", str(p.seed + 1000 * (i + 1)), "--stats", str(self.stats_path(name)),
                 *p.actor_args]
         for k in p.trusted_keys:

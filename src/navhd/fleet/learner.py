@@ -96,6 +96,7 @@ class FleetLearner:
         self.telemetry: dict[str, dict[str, Any]] = {}
         self.bad_telemetry = 0
         self.published = 0
+        self.queries = 0  # gets on navhd/fleet/model_update, answered or not (no model yet)
         self.credit_dropped = 0.0
         self.wrong_width = 0
         self.started = time.monotonic()
@@ -123,6 +124,7 @@ class FleetLearner:
                                  "step_period": t.step_period}
 
     def _on_query(self, query: Any) -> None:
+        self.queries += 1
         with self._latest_lock:
             latest = self._latest
         if latest is not None:
@@ -180,7 +182,8 @@ class FleetLearner:
         return {
             "uptime_s": time.monotonic() - self.started,
             "updates": self.updates, "version": self.learner.version,
-            "published": self.published, "replay": len(self.learner.trainer.replay),
+            "published": self.published, "queries": self.queries,
+            "replay": len(self.learner.trainer.replay),
             "transitions_added": self.learner.transitions, "rejected": self.learner.rejected,
             "wrong_width": self.wrong_width, "credit_dropped": self.credit_dropped,
             "inbox": self.inbox.snapshot(), "telemetry": dict(self.telemetry),

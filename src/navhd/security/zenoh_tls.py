@@ -11,13 +11,22 @@ names both, so a stolen password without the key, or a key without the password,
     operator   navhd/<robot>/cmd/**                    navhd/** (everything)
     viewer     nothing                                 the robot's data keys, not cmd/**
 
+With `fleet_actors` the same router also carries the fleet (docs/FLEET.md), one identity per
+actor and one for its learner:
+
+    <actor>    navhd/<actor>/{transition, telemetry}   navhd/fleet/model_update (put, get)
+    learner    navhd/fleet/model_update (put, reply)   every actor's transition and telemetry
+
+and no robot-link identity may put anything under an actor's tree or navhd/fleet/ (`fleet_acl`).
+
 `make_zenoh_link(out, templates)` writes all of it into one folder:
 
     ca.pem, ca.key                  the CA (ca.key is needed only to issue more certificates:
                                     keep it off the robot and the router)
-    <name>.pem, <name>.key          router, bridge, operator, viewer
+    <name>.pem, <name>.key          router, bridge, operator, viewer [, learner, each actor]
     users.txt                       the router's `user:password` dictionary (usrpwd)
     <name>.json5                    each session's zenoh config, from templates/<name>.json5
+                                    (the fleet's from templates/fleet_client_tls.json5)
 
 Every private key, users.txt and the client configs (which hold their password) are mode 0600.
 Keys are ECDSA P-256: zenoh's rustls (ring) accepts it and Ed25519 alike (both were tried
@@ -34,7 +43,8 @@ import os
 import re
 import secrets
 import string
-from collections.abc import Iterable, Mapping
+import textwrap
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,8 +53,12 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from navhd.fleet import keys as fleet_keys
+
 ROUTER = "router"
 CLIENTS = ("bridge", "operator", "viewer")
+LEARNER = "learner"
+FLEET_TEMPLATE = "fleet_client_tls"
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 7447
 CA_NAME = "navhd zenoh CA"
@@ -55,6 +69,9 @@ USERS_FILE = "users.txt"
 _ROBOT = re.compile(r"^(\*|[A-Za-z0-9_\-.]+)$")
 # Issued a few minutes in the past, so a peer whose clock is a little behind accepts it.
 _CLOCK_SKEW = datetime.timedelta(minutes=5)
+# Names an actor may not take: its CN would be another identity's (and get that identity's
+# rights), or its files the CA's.
+_RESERVED = frozenset((ROUTER, *CLIENTS, LEARNER, "ca"))
 
 
 @dataclass(frozen=True)
@@ -77,6 +94,7 @@ class ZenohLink:
     users_file: Path
     passwords: dict[str, str]
     configs: dict[str, Path]
+    fleet_actors: tuple[str, ...] = ()
 
 
 def endpoint(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT) -> str:
@@ -189,13 +207,13 @@ def render_config(template: str, values: Mapping[str, str]) -> str:
 def make_zenoh_link(out: str | Path, templates: str | Path, host: str = DEFAULT_HOST,
                     port: int = DEFAULT_PORT, robot: str = "*",
                     deploy_dir: str | Path | None = None, days: int = LEAF_DAYS,
-                    overwrite: bool = False) -> ZenohLink:
+                    overwrite: bool = False, fleet_actors: Sequence[str] = ()) -> ZenohLink:
     """Make the CA, the router's and each client's certificate and password, and render
     `templates/{router,bridge,operator,viewer}.json5` into `out`.
 
     Args:
         out: folder to write into (made 0700 if new).
-        templates: folder holding the four JSON5 templates (bringup/zenoh in this repository).
+        templates: folder holding the JSON5 templates (bringup/zenoh in this repository).
         host: the router's address: it listens there, clients dial it, and its certificate
             names it (beside localhost and 127.0.0.1). 127.0.0.1 keeps the link on this host.
         port: the router's TCP port.
@@ -204,14 +222,26 @@ def make_zenoh_link(out: str | Path, templates: str | Path, host: str = DEFAULT_
             (e.g. /etc/navhd/zenoh); default `out`, made absolute.
         days: validity of the leaf certificates.
         overwrite: replace an earlier set in `out` (otherwise FileExistsError).
+        fleet_actors: names of the fleet's actors (docs/FLEET.md): each gets an identity and
+            `<actor>.json5`, the learner `learner.json5`, and the router the rules of
+            `fleet_acl`. Empty: the robot link alone.
     """
     if not _ROBOT.match(robot):
         raise ValueError(f"robot {robot!r} is not one zenoh key chunk (letters, digits, _ - .) "
                          "nor *")
+    actors = check_fleet_actors(fleet_actors, robot)
     out = Path(out)
     templates = Path(templates)
-    names = (ROUTER, *CLIENTS)
-    texts = {n: (templates / f"{n}.json5").read_text() for n in names}
+    link_names = (ROUTER, *CLIENTS)
+    fleet_names = (LEARNER, *actors) if actors else ()
+    names = (*link_names, *fleet_names)
+    texts = {n: (templates / f"{n}.json5").read_text() for n in link_names}
+    if fleet_names:
+        if "${fleet_rules}" not in texts[ROUTER]:  # an older template would drop them silently
+            raise ValueError(f"{templates / 'router.json5'} has no ${{fleet_rules}}: it cannot "
+                             "carry the fleet's ACL")
+        fleet_text = (templates / f"{FLEET_TEMPLATE}.json5").read_text()
+        texts.update(dict.fromkeys(fleet_names, fleet_text))
     written = ["ca.pem", "ca.key", USERS_FILE,
                *(f"{n}{ext}" for n in names for ext in (".pem", ".key", ".json5"))]
     if not overwrite:
@@ -235,9 +265,10 @@ def make_zenoh_link(out: str | Path, templates: str | Path, host: str = DEFAULT_
             name, write_certificate(out / f"{name}.pem", cert),
             write_private_key(out / f"{name}.key", key))
     users_file = out / USERS_FILE
-    passwords = write_users_file(users_file, CLIENTS)
+    passwords = write_users_file(users_file, names[1:])
 
     ep = endpoint(host, port)
+    rules, subjects, policies = fleet_acl(actors) if actors else ([], [], [])
     common = {
         "endpoint": ep,
         "ca": _json_text(refer / "ca.pem"),
@@ -246,6 +277,9 @@ def make_zenoh_link(out: str | Path, templates: str | Path, host: str = DEFAULT_
         # the tree a reader may subscribe to: a rule allows a declaration only when it
         # includes the declared key, so for every robot this is navhd/**, not navhd/*/**
         "robot_tree": "navhd/**" if robot == "*" else f"navhd/{robot}/**",
+        "fleet_rules": _json5_items(rules),
+        "fleet_subjects": _json5_items(subjects),
+        "fleet_policies": _json5_items(policies),
     }
     configs: dict[str, Path] = {}
     for name in names:
@@ -259,7 +293,99 @@ def make_zenoh_link(out: str | Path, templates: str | Path, host: str = DEFAULT_
         else:
             write_secret(path, text)
         configs[name] = path
-    return ZenohLink(out, ep, ca, credentials, users_file, passwords, configs)
+    return ZenohLink(out, ep, ca, credentials, users_file, passwords, configs, actors)
+
+
+def check_fleet_actors(actors: Iterable[str], robot: str = "*") -> tuple[str, ...]:
+    """`actors` as a tuple if each may be a fleet identity, else ValueError saying why."""
+    actors = tuple(actors)
+    for name in actors:
+        fleet_keys.check_actor_name(name)
+        if name in _RESERVED:
+            raise ValueError(f"actor name {name!r} is taken by the link's own identities "
+                             f"({', '.join(sorted(_RESERVED))})")
+        if name == robot:  # the bridge could then put on the actor's keys as the robot's
+            raise ValueError(f"actor name {name!r} is the robot's (--robot)")
+    if len(set(actors)) != len(actors):
+        raise ValueError(f"actor names repeat: {', '.join(actors)}")
+    return actors
+
+
+def fleet_acl(actors: Sequence[str]) -> tuple[list[dict], list[dict], list[dict]]:
+    """The router's ACL rules, subjects and policies for a fleet of `actors` and its learner.
+
+    A rule allows a message when one of its keys includes the message's key; for a declaration
+    the declared key expression itself must be included (so the rule that tells an actor of the
+    learner's `navhd/*/transition` subscription names `navhd/*/transition`, not the actor's own
+    key). Declared publishers send only once they know of a matching subscriber, hence the
+    egress declare_subscriber rules: without either, nothing its side puts left its host (tried
+    on zenoh 1.10.2). A get needs no declare_queryable told to the actor (the router routes it;
+    tried too), so none is.
+    """
+    model = [fleet_keys.MODEL_UPDATE]
+    learner_reads = [fleet_keys.ALL_TRANSITIONS, fleet_keys.ALL_TELEMETRY]
+    own = {a: [fleet_keys.transition_key(a), fleet_keys.telemetry_key(a)] for a in actors}
+
+    def rule(id_: str, messages: list[str], flow: str, key_exprs: list[str],
+             permission: str = "allow") -> dict:
+        return {"id": id_, "messages": messages, "flows": [flow], "permission": permission,
+                "key_exprs": key_exprs}
+
+    rules = [
+        *(rule(f"fleet_put_{a}", ["put"], "ingress", own[a]) for a in actors),
+        rule("fleet_actor_models", ["declare_subscriber", "query"], "ingress", model),
+        rule("fleet_actor_see_learner", ["declare_subscriber"], "egress", learner_reads),
+        rule("fleet_actor_receive", ["put", "reply"], "egress", model),
+        rule("fleet_learner_declare", ["declare_subscriber"], "ingress", learner_reads),
+        rule("fleet_learner_publish", ["put", "declare_queryable", "reply"], "ingress", model),
+        # each actor's own keys, not navhd/*/...: the robot's telemetry never reaches the
+        # learner, and a key nobody may put is not one it may be sent either
+        rule("fleet_learner_receive", ["put"], "egress", [k for a in actors for k in own[a]]),
+        rule("fleet_learner_see_actors", ["declare_subscriber", "query"], "egress", model),
+        # deny is weighed before allow (zenoh 1.10's policy_decision_point): with --robot * the
+        # bridge's robot_data_put covers navhd/*/telemetry, an actor's key among them
+        rule("fleet_keys_not_for_the_robot_link", ["put", "delete"], "ingress",
+             [*(f"{fleet_keys.ROOT}/{a}/**" for a in actors),
+              f"{fleet_keys.ROOT}/{fleet_keys.FLEET}/**"], permission="deny"),
+    ]
+    names = (LEARNER, *actors)
+    subjects = [{"id": n, "cert_common_names": [n], "usernames": [n]} for n in names]
+    shared = ["fleet_actor_models", "fleet_actor_see_learner", "fleet_actor_receive"]
+    policies = [
+        {"id": "fleet_learner", "subjects": [LEARNER],
+         "rules": ["fleet_learner_declare", "fleet_learner_publish", "fleet_learner_receive",
+                   "fleet_learner_see_actors"]},
+        *({"id": f"fleet_{a}", "subjects": [a], "rules": [f"fleet_put_{a}", *shared]}
+          for a in actors),
+        {"id": "fleet_guard", "subjects": list(CLIENTS),
+         "rules": ["fleet_keys_not_for_the_robot_link"]},
+    ]
+    return rules, subjects, policies
+
+
+def fleet_configs(folder: str | Path, actors: Iterable[str]) -> dict[str, Path]:
+    """The router's, the learner's and each actor's config in a set `make_zenoh_link` wrote;
+    FileNotFoundError naming what is missing and how to make it."""
+    folder = Path(folder)
+    actors = tuple(actors)
+    configs = {n: folder / f"{n}.json5" for n in (ROUTER, LEARNER, *actors)}
+    missing = [p.name for p in configs.values() if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"{folder} lacks {', '.join(missing)}: make the set with `navhd keys zenoh --out "
+            f"{folder} --fleet-actors {','.join(actors)}`")
+    return configs
+
+
+def listen_endpoint(router_config: str | Path) -> str:
+    """The one endpoint a rendered router config listens on (what its clients dial)."""
+    import zenoh
+
+    endpoints = json.loads(zenoh.Config.from_file(str(router_config)).get_json(
+        "listen/endpoints"))
+    if len(endpoints) != 1:
+        raise ValueError(f"{router_config} listens on {endpoints}, not on one endpoint")
+    return str(endpoints[0])
 
 
 def _key_usage(cert_sign: bool) -> x509.KeyUsage:
@@ -274,6 +400,14 @@ def _general_name(name: str) -> x509.GeneralName:
         return x509.IPAddress(ipaddress.ip_address(name))
     except ValueError:
         return x509.DNSName(name)
+
+
+def _json5_items(items: list[dict]) -> str:
+    """Entries to follow a JSON5 list's fixed ones in a template: one field a line, each entry
+    with its trailing comma, the lines after the first indented as the template's entries."""
+    text = "".join("{\n" + "".join(f"  {k}: {json.dumps(v)},\n" for k, v in i.items()) + "},\n"
+                   for i in items)
+    return textwrap.indent(text, " " * 6).strip()
 
 
 def _json_text(path: Path) -> str:
