@@ -225,6 +225,7 @@ def test_a_frame_from_zenoh_is_answered_like_one_from_ros(loop):
 def test_firmware_and_bridge_report_on_ros(loop):
     """The firmware's Telemetry (restamped), the bridge's own counters, the latched Hello."""
     from navhd.ros import interface as ri
+    from navhd_msgs.msg import Telemetry
 
     loop.wait_for(lambda: loop.lst.messages(ri.TELEMETRY), 10, "firmware telemetry")
     fw_t = loop.lst.messages(ri.TELEMETRY)[-1]
@@ -235,12 +236,16 @@ def test_firmware_and_bridge_report_on_ros(loop):
         10,
         "bridge telemetry counting more than 20 frames",
     )
-    assert loop.lst.messages("bridge_node/telemetry")[-1].frames_dropped == 0
+    own = loop.lst.messages("bridge_node/telemetry")[-1]
+    assert own.frames_dropped == 0
+    assert own.stop_reason == Telemetry.STOP_REASON_NONE  # the link stayed up: no STOP of its own
+    assert fw_t.host_action_timeouts == 0 and fw_t.malformed_actions == 0  # drive onboard
     loop.wait_for(lambda: loop.lst.messages("bridge_node/hello"), 5, "the latched Hello")
     assert loop.lst.messages("bridge_node/hello")[-1].model_version == 1
 
 
 def test_zenoh_mirrors_the_actions_and_telemetry(loop):
+    from navhd.ros import interface as ri
     from navhd_msgs.msg import Action, Telemetry
 
     tap = loop.tap
@@ -253,6 +258,13 @@ def test_zenoh_mirrors_the_actions_and_telemetry(loop):
 
     loop.wait_for(lambda: len(mirrored()) >= 10, 10, "10 actions both on zenoh and ROS")
     assert all(z.action == a.action for z, a in mirrored())
+    # the Telemetry mirrored whole, the fail-safe fields too
+    fail_safe = ("watchdog_trips", "host_action_timeouts", "malformed_actions", "stop_reason")
+    ros_by_stamp = {stamp_of(t): t for t in loop.lst.messages(ri.TELEMETRY)}
+    pairs = [(z, ros_by_stamp[stamp_of(z)]) for z in tap.decoded(tap.keys.telemetry, Telemetry)
+             if stamp_of(z) in ros_by_stamp]
+    assert pairs, "no zenoh Telemetry the ROS listener heard too"
+    assert all(getattr(z, f) == getattr(r, f) for z, r in pairs for f in fail_safe)
 
 
 def test_a_model_update_over_ros_is_checked_sent_and_used(loop, exported):

@@ -68,6 +68,13 @@ def test_the_short_demo_hil_writes_the_demo_outputs_and_the_firmware_figures(tmp
     assert fw["stale_stops"] == 0  # the link stayed up: no fail-safe STOP of the bridge
     assert fw["reference_mismatches"] == 0  # bit for bit the integer reference's decisions
     assert fw["agreement_with_float"] >= 0.9, fw
+    fs = fw["failsafe_telemetry"]  # the firmware's last Telemetry, about one a second
+    assert fs is not None and fs["reports"] >= 3, fw
+    assert fs["host_action_timeouts"] == 0 and fs["malformed_actions"] == 0  # drive onboard
+    assert fs["stop_reason"] in (0, 2, 3, 4), fs  # none, STALE, MALFORMED, UNKNOWN
+    if fs["stop_reason"] == 0:
+        assert fs["watchdog_trips"] == 0, fs
+    assert "firmware fail-safe (its last Telemetry): last stop " in done.stdout, log
 
     lat = s["loop_latency"]
     assert lat["samples"] + lat["not_timed"] == fw["answered"] and lat["samples"] >= 10, lat

@@ -78,8 +78,9 @@ def frames_within(link, seconds: float, msg_type: int) -> list:
     return out
 
 
-def telemetry_where(link, predicate, timeout: float = 3.0):
-    """The first Telemetry (sent once a second) for which `predicate` holds."""
+def telemetry_where(link, predicate, timeout: float = 5.0):
+    """The first Telemetry (sent once a second; slack for a starved QEMU on a loaded machine)
+    for which `predicate` holds."""
     from navhd import wire
 
     deadline = time.monotonic() + timeout
@@ -241,18 +242,30 @@ def test_bridge_forwards_host_actions_in_host_mode(qemu):
                 pub.publish(Action(action=Action.FORWARD, scores=NAN4, model_version=0,
                                    source=Action.SOURCE_TELEOP, reason=Action.REASON_COMMANDED))
 
+        def received() -> list[int]:  # the firmware's count of valid frames, each report
+            return [t.frames_received for t in lst.messages(ri.TELEMETRY)]
+
+        before = lst.wait_for(received, 5, "the firmware's first telemetry", procs)[-1]
         driver = threading.Thread(target=teleop, daemon=True)
         driver.start()
         try:
+            # Until the firmware has had 10 of them: the bridge's subscription may match this
+            # publisher only seconds after it starts (DDS discovery on a loaded machine), and
+            # what is published before is lost.
             lst.wait_for(lambda: len([a for a in lst.messages(ri.ACTION)
-                                      if a.source == Action.SOURCE_TELEOP]) >= 15, 10,
-                         "15 teleop Actions", procs)
+                                      if a.source == Action.SOURCE_TELEOP]) >= 15
+                         and max(received()) >= before + 10, 20,
+                         "15 teleop Actions, 10 of them received by the firmware", procs)
             assert firmware_stops() == []  # forwarded and fresh: no fail-safe STOP
         finally:
             stop_driving.set()
             driver.join(2)
         stop = lst.wait_for(lambda: firmware_stops(), 5, "the firmware's STOP", procs)[0]
         assert stop.reason == Action.REASON_STALE and stop.action == Action.STOP
-        lst.wait_for(lambda: any(t.watchdog_trips >= 1 for t in lst.messages(ri.TELEMETRY)),
-                     5, "a watchdog trip in the firmware's telemetry", procs)
+        told = lst.wait_for(lambda: [t for t in lst.messages(ri.TELEMETRY)
+                                     if t.watchdog_trips >= 1], 5,
+                            "a watchdog trip in the firmware's telemetry", procs)[0]
+        # the ROS Telemetry says why, as the firmware's does
+        assert told.stop_reason == Action.REASON_STALE
+        assert told.host_action_timeouts == told.watchdog_trips and told.malformed_actions == 0
         assert "link down" not in proc.output  # the firmware stopped, the link stayed up

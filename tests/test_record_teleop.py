@@ -41,9 +41,11 @@ def test_refuses_without_a_terminal():
 
 def test_keys_drive_and_the_terminal_comes_back():
     from rosgraph import listener, node_command
+    from screen_reader import ScreenReader
+    from waiting import resend_until
 
     from navhd.ros import interface as ri
-    from navhd_msgs.msg import Action
+    from navhd_msgs.msg import Action, Telemetry
 
     master, slave = os.openpty()
     before = termios.tcgetattr(slave)
@@ -96,6 +98,19 @@ def test_keys_drive_and_the_terminal_comes_back():
             assert {m.action for _t, m in after} == {Action.FORWARD}
             ticks = np.diff([t for t, _m in after[1:]])
             assert (ticks > 0.35).all(), ticks  # a 2 Hz timer, not a burst
+            # A robot's Telemetry (bridge_node's): the view says why the robot stopped itself.
+            telemetry = lst.publisher(Telemetry, ri.TELEMETRY, ri.STATUS_QOS)
+            stale = Telemetry(watchdog_trips=1, host_action_timeouts=1,
+                              stop_reason=Action.REASON_STALE)
+
+            def robot_line() -> list[str]:
+                term = ScreenReader(80, 24)  # the pty has no size: AnsiScreen's 80 x 24
+                term.feed(output.decode(errors="replace"))
+                return [line for line in term.lines() if line.startswith("robot: ")]
+
+            resend_until(lambda: telemetry.publish(stale), robot_line, 10,
+                         "the robot's fail-safe on teleop's screen", period=0.5)
+            assert robot_line()[0].startswith("robot: last fail-safe STOP STALE (nothing fresh")
             os.write(master, b"q")
             assert proc.wait(15) == 0, output.decode(errors="replace")
             # it left the robot standing: its last word (reliable, sent before it exited)

@@ -79,4 +79,6 @@ def test_mcap_library_decodes_our_mcap(tmp_path):
     assert action.action == 3 and action.model_version == 42
     telemetry = decoded[topic_for("navhd_msgs/msg/Telemetry")]
     assert telemetry.inference_instructions == 5800
+    assert (telemetry.host_action_timeouts, telemetry.malformed_actions,
+            telemetry.stop_reason) == (1, 2, 3)  # the last fields too (REASON_MALFORMED)
     assert len(decoded) == len(samples)

@@ -18,6 +18,8 @@ On those pairs this measures:
   stamped before the recorder held every topic (its latest first message) are not timed: right
   after subscribing to ~20 topics its callbacks lag by up to a second, which would be the
   recorder's delay, not the loop's.
+- the fail-safe, from the firmware's last Telemetry (`read_failsafe`): why it last stopped the
+  motors by itself (stop_reason) and how often, since its boot;
 - on time, as the sim saw it: each Transition names the action the step was taken with; where
   the answers to the frame before the step and to the one before that differ, the step shows
   which one had arrived (`on_time_share`: the sim's own record, no clock involved).
@@ -32,6 +34,7 @@ from typing import Any
 import numpy as np
 from rosbags.highlevel import AnyReader
 
+from navhd.actions import stop_reason_text
 from navhd.ros_types import typestore
 
 SOURCE_FIRMWARE = 1  # navhd_msgs/Action.SOURCE_FIRMWARE
@@ -66,6 +69,18 @@ class Counts:
     answered: int  # of those, answers to a recorded frame
     stale_stops: int  # the bridge's fail-safe STOPs (the link was down)
     other_actions: int  # Actions from any other source (nothing else should drive)
+
+
+@dataclass
+class FailSafe:
+    """The firmware's fail-safe as its last recorded Telemetry reports it (counts since boot)."""
+
+    reports: int  # firmware Telemetry messages recorded
+    watchdog_trips: int
+    host_action_timeouts: int
+    malformed_actions: int
+    stop_reason: int  # Telemetry.stop_reason: an Action.REASON_*, 0 = none
+    stop_reason_text: str  # the same in words (navhd.actions.stop_reason_text)
 
 
 def _ns(header: Any) -> int:
@@ -201,3 +216,20 @@ def on_time_share(answers: Answers) -> tuple[float, int]:
         told += 1
         on_time += applied == mine
     return (on_time / told if told else float("nan")), told
+
+
+def read_failsafe(bag: str | Path, namespace: str = "/microbot") -> FailSafe | None:
+    """The firmware's last recorded Telemetry (bridge_node's `telemetry`), None without one."""
+    topic = f"{namespace}/telemetry"
+    last, reports = None, 0
+    with AnyReader([Path(bag)], default_typestore=typestore("jazzy")) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        if not connections:  # messages() with no connections would read every topic
+            return None
+        for conn, _, raw in reader.messages(connections=connections):
+            last, reports = reader.deserialize(raw, conn.msgtype), reports + 1
+    if last is None:
+        return None
+    return FailSafe(reports, int(last.watchdog_trips), int(last.host_action_timeouts),
+                    int(last.malformed_actions), int(last.stop_reason),
+                    stop_reason_text(last.stop_reason))

@@ -102,6 +102,9 @@ def sample_messages() -> dict[str, object]:
             crc_errors=2,
             watchdog_trips=1,
             model_version=5,
+            host_action_timeouts=1,
+            malformed_actions=2,
+            stop_reason=Action.REASON_MALFORMED,
         ),
         "navhd_msgs/msg/Hello": Hello(
             protocol_version=Hello.PROTOCOL_VERSION,

@@ -9,7 +9,8 @@
 3. Writes what `navhd demo` writes (summary JSON, trajectory picture, MCAP bag) under
    out/demo-hil/, plus, from the bag (navhd_bringup.hil_recording): the firmware's agreement
    with the float policy on the same frames, its bit-exact check against the integer reference,
-   and the loop latency (frame stamp -> the Action answering it, as the sim receives it).
+   and the loop latency (frame stamp -> the Action answering it, as the sim receives it), and
+   the firmware's fail-safe as its last Telemetry reports it (why it last stopped, how often).
 4. The paired comparison, distance before a collision of the firmware against the float policy
    in the same episodes: navhd_bringup.experiments.hil (firmware_episodes' FirmwareLoop, and
    float_episodes), in lockstep without DDS. The DDS run cannot give it: its episodes depend on
@@ -146,6 +147,7 @@ def recorded_figures(bag: Path, model: Path, blob: bytes, args: argparse.Namespa
     answers, counts = hr.read_answers(bag, args.namespace)
     latency = hr.loop_latency(answers, config.dt / args.time_scale)
     on_time, told = hr.on_time_share(answers)
+    failsafe = hr.read_failsafe(bag, args.namespace)
     return {
         "model": str(model), "profile": args.profile, "seed": args.seed,
         "wall_seconds": args.duration, "time_scale": args.time_scale,
@@ -158,6 +160,8 @@ def recorded_figures(bag: Path, model: Path, blob: bytes, args: argparse.Namespa
                                           4),
             "reference_mismatches": hr.reference_mismatches(answers, blob),
             "failsafe_stops": int((answers.reasons != hr.REASON_GREEDY).sum()),
+            # the firmware's own account, since its boot: its last Telemetry (None: none recorded)
+            "failsafe_telemetry": vars(failsafe) if failsafe else None,
         },
         "loop_latency": {**latency.to_dict(), "on_time_share": round(on_time, 4),
                          "on_time_steps_told": told},
@@ -213,6 +217,13 @@ def print_summary(result: dict, out: Path, bag: Path) -> None:
     print(f"firmware: {fw['answered']} of {fw['frames']} recorded frames answered, agreement "
           f"with the float policy {fw['agreement_with_float']:.2%}, "
           f"{fw['reference_mismatches']} mismatches against the integer reference")
+    fs = fw.get("failsafe_telemetry")
+    if fs:
+        print(f"firmware fail-safe (its last Telemetry): last stop {fs['stop_reason_text']}, "
+              f"{fs['watchdog_trips']} watchdog trips, {fs['malformed_actions']} malformed "
+              f"host Actions")
+    else:
+        print("firmware fail-safe: no Telemetry recorded")
     print(f"loop latency (frame -> firmware Action -> sim): p50 {lat['p50_ms']:.1f} ms, "
           f"p99 {lat['p99_ms']:.1f} ms ({lat['late_share']:.1%} later than a "
           f"{lat['tick_ms']:.0f} ms tick; the sim's steps show {lat['on_time_share']:.1%} "

@@ -8,9 +8,10 @@
  * with an Action frame carrying the frame's stamp. Telemetry goes out every
  * NAVHD_TELEMETRY_PERIOD_MS. When no valid inference happened for NAVHD_WATCHDOG_MS the motors
  * stop; Telemetry's stop_reason says why the firmware last stopped them (this watchdog, a
- * malformed frame or Action, too many unknown ranges), its counters how often. ModelChunk frames assemble a new blob in a spare RAM slot; when the last chunk arrives
- * and the blob's CRC-32 and shape check out the model swaps atomically (one pointer), otherwise
- * the running model stays; either way a Hello frame reports the model now running.
+ * malformed frame or Action, too many unknown ranges), its counters how often. ModelChunk
+ * frames assemble a new blob in a spare RAM slot; when the last chunk arrives and the blob's
+ * CRC-32 and shape check out the model swaps atomically (one pointer), otherwise the running
+ * model stays; either way a Hello frame reports the model now running.
  *
  * On-board learning (adapt.h) is off at boot; an AdaptCommand frame switches it on (imitation:
  * host Actions of reason COMMANDED in on-board mode are labels, never obeyed; reinforcement:

@@ -72,6 +72,9 @@ def telemetry_to_ros(m: wire.Telemetry, frame_id: str) -> ros.Telemetry:
         crc_errors=m.crc_errors,
         watchdog_trips=m.watchdog_trips,
         model_version=m.model_version,
+        host_action_timeouts=m.host_action_timeouts,
+        malformed_actions=m.malformed_actions,
+        stop_reason=m.stop_reason,
     )
     out.header.stamp, out.header.frame_id = to_time(m.header), frame_id
     return out

@@ -3,7 +3,8 @@
 Firmware -> host (every frame also put on zenoh as CDR, keys in navhd.bridge.keys):
   action (navhd_msgs/Action)            the firmware's decisions (source FIRMWARE); a STOP of
                                         its own (reason STALE) while the link is down
-  telemetry (navhd_msgs/Telemetry)      the firmware's, about once a second
+  telemetry (navhd_msgs/Telemetry)      the firmware's, about once a second (stop_reason: why
+                                        its fail-safe last stopped the motors)
   range_array (navhd_msgs/RangeArray)   mode "mirror": the firmware's sonar frames...
   range/<frame_id> (sensor_msgs/Range)  ...and each sensor, when a layout is known
   ~/telemetry (navhd_msgs/Telemetry)    the bridge's own link counters (host side)
@@ -159,6 +160,7 @@ class BridgeNode(Node):
         self.started = time.monotonic()
         self.down_since: float | None = None
         self.last_stop = -float("inf")
+        self.stop_reason = Telemetry.STOP_REASON_NONE  # the bridge's own: STALE after a STOP
         self.action_times: list[float] = []
         self.reported_drops = 0
         self._times_lock = threading.Lock()
@@ -531,6 +533,7 @@ class BridgeNode(Node):
         if now - self.last_stop < STOP_PERIOD:
             return
         self.last_stop = now
+        self.stop_reason = Action.REASON_STALE
         msg = cv.stop_action(
             self.get_clock().now().to_msg(), self.uploader.firmware_model, self.frame_id
         )
@@ -551,6 +554,7 @@ class BridgeNode(Node):
             crc_errors=cv.clamp_u32(s.errors[wire.Status.BAD_CRC]),
             watchdog_trips=cv.clamp_u32(s.link_losses),
             model_version=fw.model_version if fw else 0,
+            stop_reason=self.stop_reason,
         )
         msg.header.stamp, msg.header.frame_id = self.get_clock().now().to_msg(), self.frame_id
         self.bridge_telemetry_pub.publish(msg)

@@ -8,6 +8,8 @@ Publishes:
                                             (the robot's watchdog stops it when the link is quiet)
 Subscribes (for its own view only; driving needs none of them):
   odom, sensor_layout, range_array, transition, markers/world, markers/chasers
+  telemetry (a robot's, from bridge_node): why its fail-safe last stopped it, shown on the
+  screen's `robot:` line, or logged when it changes
 When stdout is a terminal too (and `screen` is on) it draws, in place, the live picture of the
 arena, the robot, the chasers and the sonar echoes, the action in force, the episode counters,
 the key help and the last lines of `log_file` (`navhd.teleop_screen`); otherwise it logs the help
@@ -34,8 +36,16 @@ from navhd.ros import interface as ri
 from navhd.ros.params import Param, ParameterError, declare
 from navhd.ros.scene_feed import SceneFeed
 from navhd.scene import SceneState
-from navhd.teleop_screen import KEY_HELP, AnsiScreen, LogTail, TeleopStatus, screen_lines
-from navhd_msgs.msg import Action
+from navhd.teleop_screen import (
+    KEY_HELP,
+    AnsiScreen,
+    LogTail,
+    RobotFailSafe,
+    TeleopStatus,
+    robot_line,
+    screen_lines,
+)
+from navhd_msgs.msg import Action, Telemetry
 
 QUIT = -1
 KEYS = {
@@ -118,6 +128,8 @@ class TeleopNode(Node):
         self.create_timer(0.01, self.poll_keys)
         self.screen = AnsiScreen(screen_fd) if p["screen"] and screen_fd is not None else None
         self.log_file = p["log_file"] or None
+        self.robot: RobotFailSafe | None = None  # none until a robot's Telemetry comes
+        self.create_subscription(Telemetry, ri.TELEMETRY, self.on_telemetry, ri.STATUS_QOS)
         if self.screen is None:
             self.get_logger().info(HELP)
             return
@@ -137,6 +149,13 @@ class TeleopNode(Node):
             self.action = command
             self.publish()
 
+    def on_telemetry(self, msg: Telemetry) -> None:
+        robot = RobotFailSafe(msg.stop_reason, msg.watchdog_trips, msg.host_action_timeouts,
+                              msg.malformed_actions)
+        if self.screen is None and robot != self.robot and robot.stop_reason:
+            self.get_logger().warning(robot_line(robot))  # the screen shows it instead
+        self.robot = robot
+
     def publish(self, action: int | None = None) -> None:
         msg = Action(action=self.action if action is None else action, scores=NAN_SCORES,
                      model_version=0, source=Action.SOURCE_TELEOP,
@@ -150,7 +169,7 @@ class TeleopNode(Node):
         if self.log_tail is not None:
             self.log_tail.poll()
         cols, rows = self.screen.size()
-        status = TeleopStatus(self.action, self.sent, self.log_file)
+        status = TeleopStatus(self.action, self.sent, self.log_file, self.robot)
         log = list(self.log_tail.lines) if self.log_tail is not None else []
         now = time.monotonic()
         repaint = now - self.last_repaint >= REPAINT_S
