@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -106,6 +108,27 @@ def test_wait_until_up_does_not_wait_for_an_optional_node_that_exited():
     assert "all 0 nodes up after" in runner.out.getvalue()
 
 
+def started_pids(output: str) -> list[int]:
+    """The node pids the runner logged ("started pkg/exe as name (pid N)")."""
+    return [int(line.rsplit("pid ", 1)[1].rstrip(")")) for line in output.splitlines()
+            if line.startswith("[bringup] started ")]
+
+
+def kill_leftovers(pids: list[int]) -> list[int]:
+    """SIGKILL whichever of `pids` still runs (a runner that was itself killed leaves its nodes,
+    each in its own session, behind); the ones that did."""
+    left = []
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(pid, signal.SIGKILL)
+            left.append(pid)
+    return left
+
+
+def sigint_ignored() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def test_ctrl_c_stops_every_node(untrained_checkpoint):
     from rosgraph import Process, listener
 
@@ -114,9 +137,11 @@ def test_ctrl_c_stops_every_node(untrained_checkpoint):
 
     with listener(namespace=NAMESPACE) as lst:
         lst.subscribe(Action, ri.ACTION, ri.COMMAND_QOS)
+        # Started with SIGINT ignored, as everything a script runs with `&` is (a background
+        # `make test` and its children): Ctrl-C must still stop the scenario.
         proc = Process(bringup_command("sim_policy", "--set",
                                        f"policy_node.model={untrained_checkpoint}"),
-                       name="navhd bringup")
+                       name="navhd bringup", preexec_fn=sigint_ignored)
         try:
             # Up and working: both nodes' start lines, then the policy driving the sim.
             lst.wait_for(lambda: "[sim_node]" in proc.output and "model navhd v1" in proc.output,
@@ -130,7 +155,9 @@ def test_ctrl_c_stops_every_node(untrained_checkpoint):
             )
         finally:
             code = proc.stop(timeout=60)  # SIGINT, as Ctrl-C in its terminal
+            left = kill_leftovers(started_pids(proc.output))
     assert code == 0, proc.output
+    assert not left, f"nodes {left} outlived the runner\n{proc.output}"
     assert proc.output.count("exited with") == 2
 
 

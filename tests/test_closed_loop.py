@@ -15,24 +15,36 @@ STEPS = 800  # sim steps (160 sim seconds) per policy: random collides ~10 times
 
 
 def run_loop(policy_params: dict, seed: int) -> tuple[list, list]:
+    """STEPS transitions (and the odometry beside them) driven by the policy: counted from the
+    policy's first decision, since the sim steps with STOP while policy_node still imports torch
+    (seconds idle, most of a run's 16 s on a loaded machine)."""
     from nav_msgs.msg import Odometry
     from rosgraph import listener, nodes
 
     from navhd.ros import interface as ri
-    from navhd_msgs.msg import Transition
+    from navhd_msgs.msg import Action, Transition
+
+    decided = (Action.REASON_GREEDY, Action.REASON_EXPLORE)
+
+    def driven(lst, topic: str) -> list:
+        """`topic`'s messages received after the policy's first decision (not a fail-safe)."""
+        first = next((t for t, a in lst.timed(ri.ACTION)
+                      if a.source == Action.SOURCE_POLICY and a.reason in decided), None)
+        return [] if first is None else [m for t, m in lst.timed(topic) if t > first]
 
     sim = ("navhd_sim", "sim_node", {"time_scale": 10.0, "seed": seed, "per_sensor_topics": False})
     with listener() as lst:
+        lst.subscribe(Action, ri.ACTION, ri.COMMAND_QOS)
         lst.subscribe(Transition, ri.TRANSITION, ri.TRANSITION_QOS)
         lst.subscribe(Odometry, ri.ODOM, ri.STATUS_QOS)
         with nodes(sim, ("navhd", "policy_node", policy_params)) as procs:
             lst.wait_for(
-                lambda: len(lst.messages(ri.TRANSITION)) >= STEPS,
+                lambda: len(driven(lst, ri.TRANSITION)) >= STEPS,
                 180,
-                f"{STEPS} transitions",
+                f"{STEPS} transitions after the policy's first decision",
                 procs,
             )
-        return lst.messages(ri.TRANSITION)[:STEPS], lst.messages(ri.ODOM)
+        return driven(lst, ri.TRANSITION)[:STEPS], driven(lst, ri.ODOM)
 
 
 def test_trained_policy_moves_the_robot_and_collides_less_than_random(untrained_checkpoint):

@@ -121,8 +121,17 @@ def test_a_stopped_learner_never_stops_the_actors_and_an_actor_rejoins(fleet):
     wait_for(lambda: _stats(fleet, LEARNER)["inbox"]["received"] > received + 1000, 120,
              "the learner receiving again", fleet)
 
-    inbox = _stats(fleet, LEARNER)["inbox"]
-    assert inbox["lost"] + inbox["overflow"] > 0, inbox  # what it missed is counted, not hidden
+    # What it missed is counted, not hidden. A gap is seen only when the first transition after
+    # it arrives, behind whatever the router and the sockets still held from before the stop
+    # (more than 1,000 on a loaded machine): wait for the count, not for a number received.
+    def missed() -> dict | None:
+        inbox = _stats(fleet, LEARNER)["inbox"]
+        return inbox if inbox["lost"] + inbox["overflow"] > 0 else None
+
+    try:
+        wait_for(missed, 120, "the learner counting what it missed (lost + overflow > 0)", fleet)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}: {_stats(fleet, LEARNER)['inbox']}") from None
 
     # actor1 crashes and comes back: a new incarnation, with the current model from the get.
     old = _stats(fleet, "actor1")

@@ -222,7 +222,11 @@ class Runner:
         cleanly, else 1.
         """
         stop_requested = threading.Event()
-        previous = signal.signal(signal.SIGTERM, lambda *_: stop_requested.set())
+        # Our own handlers, as ros2 launch installs: Python's KeyboardInterrupt is not there when
+        # the process started with SIGINT ignored (anything run with `&` from a script, such as
+        # a background `make test`, and all its children), and Ctrl-C then did nothing.
+        previous = {sig: signal.signal(sig, lambda *_: stop_requested.set())
+                    for sig in (signal.SIGINT, signal.SIGTERM)}
         died = None
         try:
             try:
@@ -239,11 +243,10 @@ class Runner:
                 if died or (deadline is not None and time.monotonic() >= deadline):
                     break
                 time.sleep(0.1)
-        except KeyboardInterrupt:
-            pass
         finally:
             self.stop()
-            signal.signal(signal.SIGTERM, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
         if died is not None:
             self.log(
                 "bringup",

@@ -6,7 +6,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 
 import pytest
 import yaml
@@ -104,23 +103,34 @@ _INTERRUPTED = textwrap.dedent("""
     raw = action_bytes(1)
     with BagRecorder(sys.argv[1], "mcap") as bag:
         bag.add_topic("/a", TYPE)
-        print("ready", flush=True)
         k = 0
         while True:
             bag.write("/a", k, raw)
             k += 1
+            if k == 20:
+                print("wrote 20", flush=True)
             time.sleep(0.001)
 """)
+
+
+def _as_in_a_terminal() -> None:
+    """Ctrl-C's default action, as a terminal's foreground job has it: a pytest started with
+    `&` from a script has SIGINT ignored, and its children would inherit that."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def test_ctrl_c_closes_the_bag(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", _INTERRUPTED, str(tmp_path / "b"),
                              os.path.dirname(__file__)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)
-    assert proc.stdout.readline().strip() == b"ready"
-    time.sleep(0.3)
-    proc.send_signal(signal.SIGINT)
-    _out, err = proc.communicate(timeout=30)
+                            stderr=subprocess.PIPE, preexec_fn=_as_in_a_terminal)
+    try:
+        assert proc.stdout.readline().strip() == b"wrote 20"  # mid-recording
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     assert b"KeyboardInterrupt" in err  # it did stop on Ctrl-C...
     meta = yaml.safe_load((tmp_path / "b" / "metadata.yaml").read_text())  # ...and closed
     count = meta["rosbag2_bagfile_information"]["message_count"]
