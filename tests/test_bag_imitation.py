@@ -1,4 +1,9 @@
-"""A bag recorded from a running sim trains a model: `navhd record` then `navhd train --data`."""
+"""A bag recorded from a running sim trains a model: `navhd record` then `navhd train --data`.
+
+`navhd record` runs as its own process (it starts the sim, demonstrator and recorder nodes);
+`navhd train` runs in this process through the CLI's entry point (navhd_bringup.cli.main), which
+spares a fresh interpreter's torch import.
+"""
 
 from __future__ import annotations
 
@@ -23,7 +28,7 @@ def navhd(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_recorded_demonstrations_train_an_imitation_model(tmp_path, storage):
+def test_recorded_demonstrations_train_an_imitation_model(tmp_path, storage, capsys):
     from navhd.bags import read_imitation
 
     bag = tmp_path / f"demo_{storage}"
@@ -46,24 +51,20 @@ def test_recorded_demonstrations_train_an_imitation_model(tmp_path, storage):
     assert len(obs) >= 200, stats
     assert obs.shape[1] == 8 and set(actions.tolist()) >= {1, 2, 3}
 
+    import torch
+    from navhd_bringup.cli import main
+
     run = tmp_path / f"imitation_{storage}"
-    out = navhd(
-        "train",
-        "--algo",
-        "imitation",
-        "--model",
-        "navhd",
-        "--data",
-        str(bag),
-        "--out",
-        str(run),
-        "--seed",
-        "0",
-        "--eval-episodes",
-        "4",
-        "--no-progress",
-    )
-    result = json.loads(out.stdout.strip().splitlines()[-1])
+    threads = torch.get_num_threads()
+    capsys.readouterr()
+    try:
+        status = main(["train", "--algo", "imitation", "--model", "navhd", "--data", str(bag),
+                       "--out", str(run), "--seed", "0", "--eval-episodes", "4", "--no-progress"])
+    finally:
+        torch.set_num_threads(threads)  # `navhd train` sets one thread, meant for its process
+    out, err = capsys.readouterr()
+    assert status == 0, f"navhd train failed:\n{out}\n{err}"
+    result = json.loads(out.strip().splitlines()[-1])
     majority = max(actions.tolist().count(a) for a in range(4)) / len(actions)
     assert result["test_acc"] > max(0.25, majority) + 0.05, (result, majority)
     assert (run / "model.pt").exists()

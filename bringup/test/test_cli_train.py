@@ -1,6 +1,9 @@
-"""`navhd train` / `navhd eval` end to end as subprocesses, including kill -9 and --resume.
+"""`navhd train` / `navhd eval` end to end, including kill -9 and --resume.
 
-They train on the tests' toy env (spec toy_env:make_vector) so they take seconds; the
+The commands run in this process through the CLI's entry point (navhd_bringup.cli.main, what
+`python -m navhd_bringup` calls), which spares each one the seconds a fresh interpreter spends
+importing torch; the run that is killed with SIGKILL is a real `python -m navhd_bringup train`
+process. They train on the tests' toy env (spec toy_env:make_vector) so they take seconds; the
 simulator's own CI-sized run is in test_train_sim.py.
 """
 
@@ -13,11 +16,13 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from navhd_bringup.cli import main
 from toy_env import demonstrator, make_vector
 
 from navhd.checkpoint import load_checkpoint
@@ -36,17 +41,31 @@ def _env() -> dict[str, str]:
     return env
 
 
-def navhd(*args: str, check: bool = True, timeout: float = 120) -> subprocess.CompletedProcess:
-    proc = subprocess.run(
-        [sys.executable, "-m", "navhd_bringup", *args],
-        env=_env(),
-        text=True,
-        capture_output=True,
-        timeout=timeout,
-    )
-    if check and proc.returncode != 0:
-        raise AssertionError(f"navhd {' '.join(args)} failed:\n{proc.stderr[-3000:]}")
-    return proc
+@dataclass
+class Result:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def navhd(capsys: pytest.CaptureFixture[str]):
+    """`navhd ARGS` in this process: its exit status and what it printed."""
+
+    def call(*args: str, check: bool = True) -> Result:
+        capsys.readouterr()  # only this command's output
+        try:
+            code = main(list(args))
+        except SystemExit as exc:  # as the interpreter ends `python -m navhd_bringup`
+            if isinstance(exc.code, str):
+                print(exc.code, file=sys.stderr)
+            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+        out, err = capsys.readouterr()
+        if check and code != 0:
+            raise AssertionError(f"navhd {' '.join(args)} failed:\n{err[-3000:]}")
+        return Result(code, out, err)
+
+    return call
 
 
 def rows(path: Path) -> list[dict[str, str]]:
@@ -67,7 +86,7 @@ DQN_ARGS = [
 ]
 
 
-def test_train_writes_config_metrics_checkpoint_and_events(tmp_path: Path) -> None:
+def test_train_writes_config_metrics_checkpoint_and_events(tmp_path: Path, navhd) -> None:
     out = tmp_path / "run"
     navhd(
         "train",
@@ -119,7 +138,7 @@ def test_train_writes_config_metrics_checkpoint_and_events(tmp_path: Path) -> No
     assert keys <= set(stats)
 
 
-def test_kill_9_then_resume_continues_the_same_metrics(tmp_path: Path) -> None:
+def test_kill_9_then_resume_continues_the_same_metrics(tmp_path: Path, navhd) -> None:
     out = tmp_path / "run"
     cmd = [
         sys.executable,
@@ -174,7 +193,7 @@ def test_kill_9_then_resume_continues_the_same_metrics(tmp_path: Path) -> None:
     assert load_checkpoint(out / "model.pt").trainer_state["dqn"]["episodes"] >= 900
 
 
-def test_resume_refuses_a_corrupt_checkpoint(tmp_path: Path) -> None:
+def test_resume_refuses_a_corrupt_checkpoint(tmp_path: Path, navhd) -> None:
     out = tmp_path / "run"
     navhd(
         "train",
@@ -198,7 +217,7 @@ def test_resume_refuses_a_corrupt_checkpoint(tmp_path: Path) -> None:
     assert len(rows(out / "metrics.csv")) == 2  # nothing lost
 
 
-def test_bad_overrides_are_refused(tmp_path: Path) -> None:
+def test_bad_overrides_are_refused(tmp_path: Path, navhd) -> None:
     result = navhd(
         "train", "--out", str(tmp_path / "r"), "--set", "sigmaa=2", *DQN_ARGS, check=False
     )
@@ -207,7 +226,7 @@ def test_bad_overrides_are_refused(tmp_path: Path) -> None:
     assert result.returncode != 0 and "KEY=VALUE" in result.stderr
 
 
-def test_imitation_from_npz_and_from_the_live_demonstrator(tmp_path: Path) -> None:
+def test_imitation_from_npz_and_from_the_live_demonstrator(tmp_path: Path, navhd) -> None:
     demo = demonstrator()
     data = collect_demonstrations(make_vector(4, 0), demo, episodes=40, seed=0)
     save_npz(tmp_path / "demo.npz", ImitationData(data.obs, data.actions))
@@ -244,7 +263,7 @@ def test_imitation_from_npz_and_from_the_live_demonstrator(tmp_path: Path) -> No
         assert load_checkpoint(out / "model.pt").model_name == "navhd"
 
 
-def test_dqn_replay_prefilled_from_an_npz_of_transitions(tmp_path: Path) -> None:
+def test_dqn_replay_prefilled_from_an_npz_of_transitions(tmp_path: Path, navhd) -> None:
     from navhd.learn.data import TransitionArrays
 
     rng = np.random.default_rng(0)

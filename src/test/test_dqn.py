@@ -152,9 +152,17 @@ def _train(name: str, episodes: int, seed: int = 0, profile: str = "nominal"):
     return rows
 
 
+# Episodes per model: fewer than 600 where that still clears the bar below by far. Measured
+# over seeds 0-3 (best evaluation so far, against a bar of about -49.6): dnn-qual at 300
+# episodes scored 30.3..33.0, dnn at 450 29.2..33.0, reacthd and reacthd-qual at 300 13.4..25.2.
+# The others keep 600: ldc's seed 2 scored -47.6 at 300 and -61.4 at 450, and the navhd variants
+# are still near chance at 300 (they take seconds anyway).
+LEARN_EPISODES = {"dnn": 450, "dnn-qual": 300, "reacthd": 300, "reacthd-qual": 300}
+
+
 @pytest.mark.parametrize("name", rl_models())
 def test_every_model_learns_the_toy_task_with_dqn(name: str) -> None:
-    rows = _train(name, episodes=600)
+    rows = _train(name, episodes=LEARN_EPISODES.get(name, 600))
     rng = np.random.default_rng(0)
     chance = evaluate(lambda o: rng.integers(0, 4, len(o)), make_vector(10, 0), 10, seed=123)
     assert chance["reward_mean"] < -90  # random actions collide within a few steps
@@ -171,8 +179,9 @@ def test_same_step_autoreset_env_learns_too() -> None:
 
 
 def test_a_seed_reproduces_a_run_exactly() -> None:
-    assert _train("navhd", episodes=300, seed=3) == _train("navhd", episodes=300, seed=3)
-    assert _train("navhd", episodes=300, seed=3) != _train("navhd", episodes=300, seed=4)
+    run = _train("navhd", episodes=300, seed=3)
+    assert _train("navhd", episodes=300, seed=3) == run
+    assert _train("navhd", episodes=300, seed=4) != run
 
 
 def test_fast_numpy_navhd_update_equals_autograd() -> None:
