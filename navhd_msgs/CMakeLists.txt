@@ -17,6 +17,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Hello.msg"
   "msg/DriveMode.msg"
   "msg/AdaptCommand.msg"
+  "msg/AdaptRequest.msg"
+  "msg/AdaptReply.msg"
   DEPENDENCIES std_msgs
 )
 

@@ -26,6 +26,15 @@
     # sets allow_unsigned_models instead. Empty and no switch: updates refused (hot swap off).
     trusted_keys: []
     allow_unsigned_models: false
+    # On-board learning from the start (docs/BRIDGE.md): off | imitation (teleop_node's or
+    # demonstrator_node's COMMANDED Actions are labels) | reinforce (the on-board reward) |
+    # imitation+reinforce; `--set bridge_node.adapt=imitation`. While running, only a request
+    # signed by one of trusted_keys changes it (`navhd adapt off|rollback|read --out DIR`).
+    adapt: off
+    adapt_rate: 16            # step gain 0..255
+    adapt_max_step: 2         # 1..8 int8 units per dimension per update
+    adapt_close_mm: 160       # a valid range under this is too close (reward -100)
+    adapt_rollback_below: -5120  # running reward (Q8) under this rolls C back by itself
 /**/policy_node:
   ros__parameters:
     model: models/navhd_dqn/model.pt

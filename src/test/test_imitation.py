@@ -11,7 +11,7 @@ from navhd.learn.data import DataError, ImitationData
 from navhd.learn.files import load_npz, save_npz
 from navhd.learn.imitation import ImitationConfig, ImitationTrainer, confusion_matrix
 from navhd.learn.rollouts import collect_demonstrations
-from navhd.models import MODELS, build
+from navhd.models import build, trainable_models
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +33,7 @@ def test_confusion_matrix_rows_are_true_labels() -> None:
     assert cm.tolist() == [[1, 0, 0], [0, 1, 0], [0, 1, 1]]
 
 
-@pytest.mark.parametrize("name", sorted(MODELS))
+@pytest.mark.parametrize("name", trainable_models())
 def test_every_model_beats_chance_on_demonstrations(name: str, demos: ImitationData) -> None:
     torch.manual_seed(0)
     hyper = {"n": 1000} if name.startswith(("reacthd", "onlinehd")) else {}

@@ -22,6 +22,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("navhd_bringup.cli.demo", "the main job: closed-loop sim + policy run, bag, summary"),
     "demo-hil": ("navhd_bringup.cli.demo_hil", "the sim around the real firmware under QEMU: "
                  "bag, summary, agreement, latency"),
+    "adapt": ("navhd_bringup.cli.adapt", "the robot's on-board learning: on, off, rollback, "
+              "status, read its model back"),
     "keys": ("navhd_bringup.cli.keys", "model signing keys and the zenoh link's certificates"),
     "experiment": ("navhd_bringup.cli.experiment", "run the paper's experiments to results/NAME"),
     "report": ("navhd_bringup.cli.report", "write docs/RESULTS.md and plots from results/"),

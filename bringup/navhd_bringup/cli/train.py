@@ -25,7 +25,7 @@ from navhd.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from navhd.learn.dqn import DQNConfig, DQNTrainer, train_loop
 from navhd.learn.evaluate import evaluate
 from navhd.learn.imitation import ImitationConfig, ImitationTrainer
-from navhd.models import MODELS, build
+from navhd.models import build, trainable_models
 from navhd_bringup.cli.envs import SIM, make_demonstrator, make_vector_env, sim_layout
 from navhd_bringup.recipes import RECIPES, SELECTION_RULE, get_recipe
 
@@ -39,7 +39,7 @@ IMITATION_COLUMNS = ["epoch", "wall_s", "train_loss", "val_loss", "val_acc", "tr
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", choices=["dqn", "imitation"], default="dqn")
-    parser.add_argument("--model", choices=sorted(MODELS), default="navhd")
+    parser.add_argument("--model", choices=trainable_models(), default="navhd")
     # None = not given: `--resume DIR --episodes N` must tell "N" from the default, N = 1000 too
     parser.add_argument("--episodes", type=int, default=None,
                         help=f"DQN: training episodes; imitation: demonstrator episodes to record "

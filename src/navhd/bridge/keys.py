@@ -60,6 +60,10 @@ class KeySpace:
     def bridge_telemetry(self) -> str:
         return f"{self.prefix}/bridge/telemetry"
 
+    @property
+    def adapt_reply(self) -> str:
+        return f"{self.prefix}/bridge/adapt_reply"
+
     # everyone -> firmware (commands)
     @property
     def cmd_model_update(self) -> str:
@@ -68,6 +72,10 @@ class KeySpace:
     @property
     def cmd_range_array(self) -> str:
         return f"{self.prefix}/cmd/range_array"
+
+    @property
+    def cmd_adapt(self) -> str:
+        return f"{self.prefix}/cmd/adapt"
 
     @property
     def all(self) -> str:

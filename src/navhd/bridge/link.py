@@ -28,11 +28,13 @@ import serial
 from navhd.bridge.chunking import chunk_blob
 from navhd.wire import (
     Action,
+    AdaptCommand,
     DriveMode,
     Frame,
     FrameDecoder,
     FrameErrorReport,
     Hello,
+    ModelChunk,
     RangeArray,
     Stamp,
     Status,
@@ -41,9 +43,10 @@ from navhd.wire import (
     encode_frame,
 )
 
-# Frames the firmware sends; anything else from it (a ModelChunk) is counted and dropped.
+# Frames the firmware sends (ModelChunks only as the read-back of its model after an
+# AdaptCommand READ); anything else from it is counted and dropped.
 FIRMWARE_FRAMES = (Hello.TYPE_ID, RangeArray.TYPE_ID, Action.TYPE_ID, Telemetry.TYPE_ID,
-                   DriveMode.TYPE_ID)
+                   DriveMode.TYPE_ID, AdaptCommand.TYPE_ID, ModelChunk.TYPE_ID)
 # Bits on the wire per byte, 8N1: start + 8 data + stop.
 BITS_PER_BYTE = 10
 
@@ -113,6 +116,8 @@ class LinkEvents:
     on_action: Callable[[Action], None] = _noop
     on_telemetry: Callable[[Telemetry], None] = _noop
     on_drive_mode: Callable[[DriveMode], None] = _noop  # the firmware's answer to a DriveMode
+    on_adapt_command: Callable[[AdaptCommand], None] = _noop  # its answer, or a rollback's news
+    on_model_chunk: Callable[[ModelChunk], None] = _noop  # a read-back chunk
     on_error: Callable[[FrameErrorReport], None] = _noop  # every refused frame
 
 
@@ -142,6 +147,14 @@ class StampMap:
 
     def answer(self, stamp: Stamp) -> Stamp:
         return self._map.get((stamp.sec, stamp.nanosec), stamp)
+
+    def firmware(self, host: Stamp) -> Stamp:
+        """The firmware stamp a host stamp was given for (a label naming a decision), else
+        `host` itself (a host-sent frame, or (0, 0): the latest decision)."""
+        for fw, h in reversed(list(self._map.items())):  # one C call: no race with restamp
+            if (h.sec, h.nanosec) == (host.sec, host.nanosec):
+                return Stamp(*fw)
+        return host
 
 
 @dataclass
@@ -359,6 +372,10 @@ class BridgeLink:
             self.events.on_telemetry(fields)
         elif isinstance(fields, DriveMode):
             self.events.on_drive_mode(fields)
+        elif isinstance(fields, AdaptCommand):
+            self.events.on_adapt_command(fields)
+        elif isinstance(fields, ModelChunk):
+            self.events.on_model_chunk(fields)
         return None
 
     def _on_hello(self, hello: Hello) -> LinkDown | None:
@@ -436,6 +453,15 @@ class BridgeLink:
             self.stats.not_sent += 1
             return False
         return True
+
+    def firmware_stamp(self, host: Stamp) -> Stamp:
+        """StampMap.firmware: the firmware's own stamp of a decision the bridge restamped."""
+        return self._stamps.firmware(host)
+
+    def exclusive(self) -> threading.Lock:
+        """Held over a whole model transfer; a read-back holds it too (the firmware assembles
+        both in its one spare RAM slot: a READ would end a transfer)."""
+        return self._upload_lock
 
     def upload_model(
         self,

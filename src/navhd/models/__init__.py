@@ -10,7 +10,10 @@ Every model also carries:
 - `history` (how many consecutive sensor frames one observation holds; 1 except `navhd-perm`);
 - `gradient_free` (True for ReactHD and OnlineHD, whose memories are updated in closed form,
   not by an optimizer);
-- `supports_rl` (False only for `onlinehd`, an imitation baseline with no Q-learning rule).
+- `supports_rl` (False for `onlinehd`, an imitation baseline with no Q-learning rule, and
+  `navhd-fixed`);
+- `trainable` (False only for `navhd-fixed`, the firmware's integer model read back from the
+  robot, navhd.models.fixed: evaluated and run, never trained).
 
 Example:
     >>> model = build("navhd", n=256, d=8, k=4)
@@ -25,13 +28,14 @@ from torch import nn
 
 from navhd.models.base import Model
 from navhd.models.dnn import DNN
+from navhd.models.fixed import NavHDFixed
 from navhd.models.ldc import LDC
 from navhd.models.navhd import NavHD, NavHDNoTrig, NavHDPerm
 from navhd.models.onlinehd import OnlineHDBaseline
 from navhd.models.reacthd import ReactHD
 
-__all__ = ["DNN", "LDC", "MODELS", "Model", "NavHD", "NavHDNoTrig", "NavHDPerm",
-           "OnlineHDBaseline", "ReactHD", "build", "rl_models"]
+__all__ = ["DNN", "LDC", "MODELS", "Model", "NavHD", "NavHDFixed", "NavHDNoTrig", "NavHDPerm",
+           "OnlineHDBaseline", "ReactHD", "build", "rl_models", "trainable_models"]
 
 # registry name -> (class, defaults that differ from the class's own)
 MODELS: dict[str, tuple[type[Model], dict[str, Any]]] = {
@@ -44,6 +48,7 @@ MODELS: dict[str, tuple[type[Model], dict[str, Any]]] = {
     "reacthd-qual": (ReactHD, {"n": 10000}),
     "ldc": (LDC, {}),
     "onlinehd": (OnlineHDBaseline, {}),
+    "navhd-fixed": (NavHDFixed, {}),
 }
 
 
@@ -71,6 +76,11 @@ def build(name: str, **hyper: Any) -> Model:
 def rl_models() -> list[str]:
     """Registry names the DQN trainer accepts."""
     return sorted(name for name, (cls, _) in MODELS.items() if cls.supports_rl)
+
+
+def trainable_models() -> list[str]:
+    """Registry names `navhd train` accepts (all but the read-back firmware model)."""
+    return sorted(name for name, (cls, _) in MODELS.items() if cls.trainable)
 
 
 def param_count(model: nn.Module) -> int:

@@ -19,6 +19,7 @@ class Model(nn.Module):
         gradient_free: True when the memories are updated in closed form (`q_update`,
             `class_update`), not by an optimizer.
         supports_rl: False for a model with no Q-learning rule.
+        trainable: False for a model no trainer can fit (`navhd-fixed`).
     """
 
     name: str
@@ -28,6 +29,7 @@ class Model(nn.Module):
     history: int = 1
     gradient_free: bool = False
     supports_rl: bool = True
+    trainable: bool = True
 
     @property
     def input_dim(self) -> int:

@@ -29,6 +29,10 @@ INT_BOUNDS: dict[str, tuple[int, int]] = {
     "k": (NUM_ACTIONS, NUM_ACTIONS),
     "history": (1, MAX_HISTORY),
     "value_hidden": (1, MAX_HIDDEN),
+    # navhd-fixed (the firmware's blob): fixed_point's shift and fine part
+    "shift": (0, 16),
+    "fine_start": (0, MAX_DIMENSIONS),
+    "fine_shift": (0, 8),
 }
 # float hyperparameters: inclusive bounds
 FLOAT_BOUNDS: dict[str, tuple[float, float]] = {
@@ -87,6 +91,7 @@ def expected_shapes(cls: type, merged: dict[str, Any]) -> dict[str, tuple[int, .
     first use here. `test_checkpoint_validation` checks these against real builds.
     """
     from navhd.models.dnn import DNN
+    from navhd.models.fixed import NavHDFixed
     from navhd.models.ldc import LDC
     from navhd.models.navhd import NavHD
     from navhd.models.onlinehd import OnlineHDBaseline
@@ -96,6 +101,13 @@ def expected_shapes(cls: type, merged: dict[str, Any]) -> dict[str, tuple[int, .
     if issubclass(cls, DNN):  # the DNN has no hypervector: its n is unused
         return _dnn_shapes(d, k, [int(h) for h in merged["hidden"]])
     n = int(merged["n"])
+    if issubclass(cls, NavHDFixed):
+        fine_start = int(merged["fine_start"])
+        if n % 4 or d % 2 or d > 16 or fine_start % 4 or fine_start > n:
+            raise HyperError(f"no firmware blob has n={n}, d={d}, fine_start={fine_start} "
+                             f"(n % 4 == 0, even d <= 16, fine_start a multiple of 4 <= n)")
+        return {"b_q": (n, d), "b_phase": (n,), "c_q": (k - 1, n), "k_q": (k - 1,),
+                "max_range_mm": (d,), "score_scale": ()}
     if issubclass(cls, NavHD):  # NavHDNoTrig and NavHDPerm too: B sees one frame
         return {"B": (n, d), "b": (n,), "C": (k, n)}
     if issubclass(cls, ReactHD):

@@ -38,6 +38,8 @@ ACTION = "action"
 CMD_VEL = "cmd_vel"
 MODEL_UPDATE = "model_update"
 TELEMETRY = "telemetry"
+ADAPT_REQUEST = "adapt_request"  # navhd_msgs/AdaptRequest to bridge_node (signed)
+ADAPT_REPLY = "adapt_reply"  # navhd_msgs/AdaptReply from bridge_node
 
 
 def range_topic(frame_id: str) -> str:
@@ -63,6 +65,19 @@ LATCHED_QOS = QoSProfile(
 )
 # Monitoring streams (odometry, telemetry).
 STATUS_QOS = COMMAND_QOS
+# Signed requests to the bridge (adapt_request): deep, so that a burst of refused ones cannot push
+# a genuine OFF or ROLLBACK out of the queue before the bridge has read it.
+REQUEST_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE
+)
+# Answers to requests: kept for a reader that matched after the answer went out (it picks its
+# own by sequence number).
+REPLY_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 def layout_to_msg(layout: SensorLayout, stamp, frame_id: str):
