@@ -1,17 +1,15 @@
-"""`navhd eval --policy random|demonstrator`: baselines measured in the same episodes."""
+"""`navhd eval --policy random|demonstrator`: baselines measured in the same episodes (the
+command in this process, conftest.py's navhd_cli: its subject is what it prints)."""
 import json
-import subprocess
-import sys
+
+import pytest
+from navhd_bringup.cli import main
 
 
-def navhd_eval(*args):
-    out = subprocess.run([sys.executable, "-m", "navhd_bringup", "eval", *args],
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    return json.loads(out.stdout)
+def test_demonstrator_outlasts_random_in_the_same_episodes(navhd_cli):
+    def navhd_eval(*args):
+        return json.loads(navhd_cli("eval", *args))
 
-
-def test_demonstrator_outlasts_random_in_the_same_episodes():
     random = navhd_eval("--policy", "random", "--episodes", "8", "--seed", "5")
     demo = navhd_eval("--policy", "demonstrator", "--episodes", "8", "--seed", "5")
     assert random["episodes"] == demo["episodes"] == 8
@@ -22,7 +20,7 @@ def test_demonstrator_outlasts_random_in_the_same_episodes():
         k: v for k, v in random.items() if k not in timing}
 
 
-def test_model_and_policy_are_exclusive():
-    out = subprocess.run([sys.executable, "-m", "navhd_bringup", "eval", "--policy", "random",
-                          "--model", "x.pt"], capture_output=True, text=True, timeout=120)
-    assert out.returncode == 2 and "not allowed with" in out.stderr
+def test_model_and_policy_are_exclusive(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "--policy", "random", "--model", "x.pt"])
+    assert exc.value.code == 2 and "not allowed with" in capsys.readouterr().err

@@ -1,12 +1,10 @@
 """The smoke of fig4a, fig4b and fig5a end to end through `navhd experiment --smoke`: real
 simulator, real training, the firmware in the loop and the user-play dataset when their modules
-are there. Checks every CSV's header and row count against the spec's expansion."""
+are there. Checks every CSV's header and row count against the spec's expansion. The grid is
+conftest.py's `smoke_results`, run once with the other specs'."""
 from __future__ import annotations
 
 import importlib.util
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -25,16 +23,9 @@ def header(path: Path) -> list[str]:
     return path.read_text().splitlines()[0].split(",")
 
 
-@pytest.fixture(scope="module")
-def smoke(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    results = tmp_path_factory.mktemp("smoke") / "results-smoke"
-    proc = subprocess.run(
-        [sys.executable, "-m", "navhd_bringup", "experiment", "fig4a", "fig4b", "fig5a",
-         "--smoke", "--results-dir", str(results), "--jobs", "2"],
-        capture_output=True, text=True, timeout=1500,
-        env={**os.environ, "OMP_NUM_THREADS": "1"})
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    return results
+@pytest.fixture
+def smoke(smoke_results: Path) -> Path:
+    return smoke_results  # conftest.py: one grid of every spec, shared with _rest.py
 
 
 def test_fig4a_curves(smoke: Path) -> None:

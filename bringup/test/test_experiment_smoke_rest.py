@@ -1,14 +1,13 @@
 """The smoke of the other specs (fig4c, fig4d, fig5b, table4), so that `make test` runs every
 experiment at a tiny size (test_experiment_smoke.py has fig4a, fig4b, fig5a): real training,
-the real firmware bench, then `navhd report` over all of it."""
+the real firmware bench, then `navhd report` over all of it. The grid is conftest.py's
+`smoke_results`, run once with test_experiment_smoke.py's specs."""
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from navhd_bringup.cli import main
 from navhd_bringup.experiments import schema
 from navhd_bringup.experiments.runs import read_rows
 
@@ -17,14 +16,9 @@ pytestmark = pytest.mark.slow
 SPECS = ["fig4c", "fig4d", "fig5b", "table4"]
 
 
-def test_the_other_specs_run_at_smoke_size_and_report(tmp_path: Path) -> None:
-    results = tmp_path / "results-smoke"
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(
-        [sys.executable, "-m", "navhd_bringup", "experiment", *SPECS, "--smoke",
-         "--results-dir", str(results), "--jobs", "1"],
-        capture_output=True, text=True, timeout=1500, env=env)
-    assert proc.returncode == 0, proc.stderr[-4000:]
+def test_the_other_specs_run_at_smoke_size_and_report(smoke_results: Path,
+                                                      tmp_path: Path) -> None:
+    results = smoke_results  # conftest.py: one grid of every spec, SPECS among them
     for name in ("fig4c", "fig4d", "fig5b"):
         runs = read_rows(results / name / schema.RUNS, schema.RUNS_COLUMNS)
         assert runs and {r["status"] for r in runs} == {"done"}, (name, runs)
@@ -39,10 +33,7 @@ def test_the_other_specs_run_at_smoke_size_and_report(tmp_path: Path) -> None:
     assert all(float(r["instructions"]) > 0 and int(r["flash_bytes"]) > 0 for r in table)
 
     out = tmp_path / "RESULTS.md"
-    report = subprocess.run(
-        [sys.executable, "-m", "navhd_bringup", "report", "--results", str(results),
-         "--out", str(out)], capture_output=True, text=True, timeout=600, env=env)
-    assert report.returncode == 0, report.stderr[-4000:]
+    assert main(["report", "--results", str(results), "--out", str(out)]) == 0
     text = out.read_text()
     for figure in ("Fig. 4c", "Fig. 4d", "Fig. 5b", "Table IV"):
         assert figure in text

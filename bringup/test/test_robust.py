@@ -4,27 +4,22 @@ policy, and a tiny robust training that must beat its own start in a held-out wo
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from navhd_bringup.experiments import schema
+from navhd_bringup.experiments import schema, worker
 from navhd_bringup.experiments.plan import Pass, expand, load_with_sources
 from navhd_bringup.experiments.spec import DQNStage, SpecError, TestStage, load_spec, parse_spec
 from navhd_bringup.experiments.units import DqnUnit, TestUnit
 from navhd_bringup.experiments.worker import float_episodes
 from navhd_bringup.recipes import SELECTION_RULE
 
-
-def navhd(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    out = subprocess.run([sys.executable, "-m", "navhd_bringup", *args], capture_output=True,
-                         text=True, timeout=timeout, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    assert out.returncode == 0, out.stderr
-    return out
+# The commands run in this process (conftest.py's navhd_cli): their subject is what they write,
+# not their process (test_experiment_*.py start real ones).
+Navhd = Callable[..., str]
 
 
 def _mean_distance(checkpoint: Path, profile: str, episodes: int, seed: int) -> float:
@@ -32,14 +27,15 @@ def _mean_distance(checkpoint: Path, profile: str, episodes: int, seed: int) -> 
                                                              seed)]))
 
 
-def test_tiny_robust_training_beats_its_own_start_in_a_heldout_world(tmp_path: Path) -> None:
+def test_tiny_robust_training_beats_its_own_start_in_a_heldout_world(
+        tmp_path: Path, navhd_cli: Navhd) -> None:
     # The start: the same seed's untrained model (episode 0 is the run's first checkpoint).
     common = ["--seed", "1", "--eval-every", "25", "--eval-episodes", "10", "--no-progress",
               "--set", "learning_starts=500"]
-    navhd("train", "--recipe", "robust", "--episodes", "0", "--out", str(tmp_path / "start"),
-          *common)
-    navhd("train", "--recipe", "robust", "--episodes", "150", "--out", str(tmp_path / "run"),
-          *common)
+    navhd_cli("train", "--recipe", "robust", "--episodes", "0", "--out",
+              str(tmp_path / "start"), *common)
+    navhd_cli("train", "--recipe", "robust", "--episodes", "150", "--out", str(tmp_path / "run"),
+              *common)
     run = tmp_path / "run"
     cfg = yaml.safe_load((run / "config.yaml").read_text())
     assert cfg["recipe"] == "robust" and cfg["profile"] == cfg["eval_profile"] == "randomized"
@@ -56,8 +52,8 @@ def test_tiny_robust_training_beats_its_own_start_in_a_heldout_world(tmp_path: P
     assert trained > 1.5 * start, (start, trained)
 
 
-def test_paper_recipe_is_the_default_and_keeps_no_best(tmp_path: Path) -> None:
-    navhd("train", "--episodes", "2", "--eval-every", "1", "--eval-episodes", "1",
+def test_paper_recipe_is_the_default_and_keeps_no_best(tmp_path: Path, navhd_cli: Navhd) -> None:
+    navhd_cli("train", "--episodes", "2", "--eval-every", "1", "--eval-episodes", "1",
           "--no-progress", "--set", "learning_starts=32", "--out", str(tmp_path / "p"))
     cfg = yaml.safe_load((tmp_path / "p" / "config.yaml").read_text())
     assert (cfg["recipe"], cfg["profile"], cfg["eval_profile"]) == ("paper", "nominal", "nominal")
@@ -113,18 +109,17 @@ def test_recipe_and_recipes_keys_are_checked() -> None:
         parse_spec(base)
 
 
-def test_oracle_as_a_test_policy_and_an_eval_baseline(tmp_path: Path) -> None:
+def test_oracle_as_a_test_policy_and_an_eval_baseline(tmp_path: Path, navhd_cli: Navhd) -> None:
     out = tmp_path / "o.csv"
-    subprocess.run([sys.executable, "-m", "navhd_bringup.experiments.worker", "test",
-                    "--checkpoint", "unused.pt", "--experiment", "x", "--run", "navhd-s0",
-                    "--model", "navhd", "--seed", "0", "--sensors", "8", "--train-episodes", "0",
-                    "--train-profile", "nominal", "--profile", "heldout-fast", "--policy",
-                    "oracle", "--episodes", "2", "--eval-seed", "500000", "--out", str(out)],
-                   check=True, timeout=300)
+    assert worker.main(["test", "--checkpoint", "unused.pt", "--experiment", "x",
+                        "--run", "navhd-s0", "--model", "navhd", "--seed", "0",
+                        "--sensors", "8", "--train-episodes", "0", "--train-profile", "nominal",
+                        "--profile", "heldout-fast", "--policy", "oracle", "--episodes", "2",
+                        "--eval-seed", "500000", "--out", str(out)]) == 0
     lines = out.read_text().splitlines()
     assert lines[0].split(",") == schema.EPISODES_COLUMNS and len(lines) == 3
     assert all(",oracle," in line for line in lines[1:])
-    res = json.loads(navhd("eval", "--policy", "oracle", "--episodes", "2", "--seed", "3",
-                           "--profile", "heldout-tight", "--oracle-horizon", "6").stdout)
+    res = json.loads(navhd_cli("eval", "--policy", "oracle", "--episodes", "2", "--seed", "3",
+                               "--profile", "heldout-tight", "--oracle-horizon", "6"))
     assert res["model"] == "oracle" and res["episodes"] == 2 and res["oracle"]["horizon"] == 6
     assert res["wall_ms_per_step"] > 0

@@ -5,15 +5,16 @@ Sizing (one core, about 30-40 s): 500 training episodes (8 envs, about 70k env s
 updates), epsilon decaying 0.99 per episode so the run is mostly greedy after ~230 episodes
 (Table III's 0.999 is sized for the paper's 10000 episodes). The untrained policy and the trained
 one are evaluated on the same 50 start states (eval seed fixed), and the gain must be three
-standard errors clear (Welch's t from the logged means and stds).
+standard errors clear (Welch's t from the logged means and stds). Both commands run in this
+process (conftest.py's navhd_cli): their subject is the learning, not the process.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
-import subprocess
-import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -24,35 +25,29 @@ EVAL_EPISODES = 50
 
 
 @pytest.mark.slow
-def test_dqn_navhd_improves_over_the_untrained_policy(tmp_path: Path) -> None:
+def test_dqn_navhd_improves_over_the_untrained_policy(
+    tmp_path: Path, navhd_cli: Callable[..., str]
+) -> None:
     out = tmp_path / "run"
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "navhd_bringup",
-            "train",
-            "--algo",
-            "dqn",
-            "--model",
-            "navhd",
-            "--episodes",
-            "500",
-            "--seed",
-            "0",
-            "--out",
-            str(out),
-            "--eval-every",
-            "250",
-            "--eval-episodes",
-            str(EVAL_EPISODES),
-            "--set",
-            "eps_decay=0.99",
-            "--no-progress",
-        ],
-        check=True,
-        timeout=300,
-        capture_output=True,
+    navhd_cli(
+        "train",
+        "--algo",
+        "dqn",
+        "--model",
+        "navhd",
+        "--episodes",
+        "500",
+        "--seed",
+        "0",
+        "--out",
+        str(out),
+        "--eval-every",
+        "250",
+        "--eval-episodes",
+        str(EVAL_EPISODES),
+        "--set",
+        "eps_decay=0.99",
+        "--no-progress",
     )
     with (out / "metrics.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
@@ -66,36 +61,27 @@ def test_dqn_navhd_improves_over_the_untrained_policy(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_imitation_of_the_sim_demonstrator(tmp_path: Path) -> None:
-    import json
-
+def test_imitation_of_the_sim_demonstrator(
+    tmp_path: Path, navhd_cli: Callable[..., str]
+) -> None:
     out = tmp_path / "imitation"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "navhd_bringup",
-            "train",
-            "--algo",
-            "imitation",
-            "--model",
-            "navhd",
-            "--episodes",
-            "16",
-            "--seed",
-            "0",
-            "--out",
-            str(out),
-            "--set",
-            "max_epochs=40",
-            "--no-progress",
-        ],
-        check=True,
-        timeout=300,
-        capture_output=True,
-        text=True,
+    stdout = navhd_cli(
+        "train",
+        "--algo",
+        "imitation",
+        "--model",
+        "navhd",
+        "--episodes",
+        "16",
+        "--seed",
+        "0",
+        "--out",
+        str(out),
+        "--set",
+        "max_epochs=40",
+        "--no-progress",
     )
-    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    summary = json.loads(stdout.strip().splitlines()[-1])
     print(summary)
     assert summary["test_acc"] > 0.7  # four actions; the demonstrator mostly drives forward
     # random actions score about -70 here: the imitator drives for hundreds of steps

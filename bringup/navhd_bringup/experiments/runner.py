@@ -3,7 +3,9 @@
 Every unit is its own process (`navhd train`, a test worker, the dataset worker, the firmware
 bench), started in this process group and set to die with this process, so killing the runner's
 group or the runner itself stops all of them; a rerun reads what is on disk and goes on from
-there (units.py). After each unit ends, its experiment's CSVs are rebuilt (csvfiles.py).
+there (units.py). `python -m` units fork from a zygote that imported torch once (zygote.py);
+NAVHD_EXPERIMENT_ZYGOTE=0 starts every unit as a fresh interpreter instead. After each unit
+ends, its experiment's CSVs are rebuilt (csvfiles.py).
 Results of different units never depend on the order or the parallelism they ran in: each
 process seeds itself from its own spec entry.
 """
@@ -27,6 +29,7 @@ from navhd_bringup.experiments.progress import GridProgress
 from navhd_bringup.experiments.runs import write_json
 from navhd_bringup.experiments.spec import SpecError
 from navhd_bringup.experiments.units import RunConflict, Unit, command_text
+from navhd_bringup.experiments.zygote import UNIT_ENV, Zygote, ZygoteChild, die_with_parent
 
 POLL_S = 0.25
 LOG_TAIL_LINES = 15
@@ -35,22 +38,11 @@ LOG_TAIL_LINES = 15
 @dataclass
 class _Running:
     unit: Unit
-    proc: subprocess.Popen
+    proc: subprocess.Popen | ZygoteChild
     argv: list[str]
     log: IO[str]
     started: float
     work: str
-
-
-def _die_with_parent() -> None:
-    """In the child before exec: SIGKILL it when the runner dies, however the runner dies
-    (Linux prctl PR_SET_PDEATHSIG), so no orphan trains on into a folder a rerun takes over."""
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)
-    except (OSError, AttributeError):
-        pass
 
 
 @contextlib.contextmanager
@@ -88,6 +80,8 @@ class Runner:
         self.work: dict[str, str | None] = {}
         self.failures: list[str] = []
         self.skips: list[str] = []
+        self.zygote = Zygote() if os.environ.get("NAVHD_EXPERIMENT_ZYGOTE", "1") != "0" else None
+        self.told_broken = False
 
     def _canonical(self, name: str) -> str:
         from navhd_bringup.experiments.spec import load_spec
@@ -124,7 +118,7 @@ class Runner:
     # -- the run --------------------------------------------------------------------------
 
     def run(self) -> int:
-        with _locked(self.opts.results, list(self.specs)):
+        with _locked(self.opts.results, list(self.specs)), self._zygote():
             problems = self.check()
             if problems:
                 for p in problems:
@@ -133,6 +127,19 @@ class Runner:
             for name in self.wanted:
                 self._tables(name)
             return self._loop()
+
+    @contextlib.contextmanager
+    def _zygote(self) -> Iterator[None]:
+        """The zygote, started before planning where a unit will need it, ended after."""
+        if self.zygote is not None and any(
+                u.skip_reason() is None and u.needs_work() is not None
+                for u in self.plan.units.values()):
+            self.zygote.warm()
+        try:
+            yield
+        finally:
+            if self.zygote is not None:
+                self.zygote.stop()
 
     def _loop(self) -> int:
         units = list(self.plan.units.values())
@@ -197,26 +204,35 @@ class Runner:
                 continue
             if len(running) >= self.jobs:
                 continue
-            running[u.key] = self._launch(u, work)
+            running[u.key] = self._launch(u, work, progress)
             self.state[u.key] = "running"
             progress.write(f"{u.key}: {work}")
 
-    def _launch(self, u: Unit, work: str) -> _Running:
+    def _launch(self, u: Unit, work: str, progress: GridProgress) -> _Running:
         argv = u.prepare()
         u.log.parent.mkdir(parents=True, exist_ok=True)
         log = u.log.open("a")
         log.write(f"=== {command_text(argv)}\n")
         log.flush()
-        env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-        proc = subprocess.Popen([sys.executable, *argv], stdin=subprocess.DEVNULL, stdout=log,
-                                stderr=subprocess.STDOUT, env=env, preexec_fn=_die_with_parent)
+        env = {**os.environ, **UNIT_ENV}
+        proc: subprocess.Popen | ZygoteChild | None = None
+        if self.zygote is not None:
+            proc = self.zygote.start(argv, u.log, env)
+            if self.zygote.broken is not None and not self.told_broken:
+                progress.write(f"navhd experiment: no zygote ({self.zygote.broken}); units "
+                               "start as fresh interpreters")
+                self.told_broken = True
+        if proc is None:
+            proc = subprocess.Popen([sys.executable, *argv], stdin=subprocess.DEVNULL,
+                                    stdout=log, stderr=subprocess.STDOUT, env=env,
+                                    preexec_fn=die_with_parent)
         return _Running(u, proc, argv, log, time.monotonic(), work)
 
     def _finished(self, r: _Running, progress: GridProgress) -> None:
         r.log.close()
         wall = time.monotonic() - r.started
         u = r.unit
-        error = u.finish(int(r.proc.returncode))
+        error = u.finish(r.proc.wait())  # it has ended: no wait
         book = u.book()
         book.update(commands=[*book.get("commands", []), command_text(r.argv)],
                     wall_s=round(float(book.get("wall_s", 0.0)) + wall, 3),
