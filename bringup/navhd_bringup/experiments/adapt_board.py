@@ -13,7 +13,7 @@ import numpy as np
 
 from navhd import wire
 from navhd.wire.link import FrameLink
-from navhd_bringup.experiments.adapt_hil import Settings
+from navhd_bringup.experiments.adapt_settings import Settings
 from navhd_bringup.qemu import ICOUNT, Qemu, qemu_image
 
 

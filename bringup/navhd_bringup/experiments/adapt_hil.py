@@ -35,21 +35,11 @@ from navhd.export.fixed_point import (
     observe_q15,
     ranges_to_mm,
 )
+from navhd_bringup.experiments.adapt_settings import Settings
 
 FRAME_HZ = 5.0
 PROFILE = "field"
 LEARN_SEED_OFFSET = 1000
-
-
-@dataclass(frozen=True)
-class Settings:
-    """What the board is told when learning starts (AdaptCommand)."""
-
-    mode: int = adapt.REINFORCE
-    rate: int = adapt.DEFAULT_RATE
-    max_step: int = adapt.DEFAULT_MAX_STEP
-    close_mm: int = adapt.DEFAULT_CLOSE_MM
-    rollback_below_q8: int = adapt.DEFAULT_ROLLBACK_BELOW_Q8
 
 
 class Board(Protocol):
@@ -251,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         result = run(ReferenceBoard(blob), settings, a.minutes, a.seeds, a.trials, a.eval_seed,
                      a.imitation)
     else:
-        from navhd_bringup.experiments.adapt_board import FirmwareBoard
+        from navhd_bringup.experiments.adapt_board import FirmwareBoard  # QEMU only here
 
         with FirmwareBoard() as fw:
             result = run(fw, settings, a.minutes, a.seeds, a.trials, a.eval_seed, a.imitation)

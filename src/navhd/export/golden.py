@@ -104,12 +104,10 @@ def infer_vectors_header() -> str:
 
 
 def generated_files() -> dict[Path, str]:
-    from navhd.export import adapt_golden
     from navhd.wire import vectors
 
     files = {INFER_VECTORS_H: infer_vectors_header(),
-             BASELINE_VECTORS_H: baseline_vectors_header(),
-             adapt_golden.ADAPT_VECTORS_H: adapt_golden.adapt_vectors_header()}
+             BASELINE_VECTORS_H: baseline_vectors_header()}
     files.update(vectors.generated_files())
     return files
 

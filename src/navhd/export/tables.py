@@ -13,10 +13,12 @@ SIN_TABLE_C = REPO / "firmware" / "src" / "sin_table.c"
 
 
 def generated() -> dict[Path, str]:
-    from navhd.export import golden  # imports torch-free numpy code only
+    # torch-free numpy code only; adapt_golden builds on golden, so it is listed here, not there
+    from navhd.export import adapt_golden, golden
 
     files = {SIN_TABLE_C: c_sine_table_source()}
     files.update(golden.generated_files())
+    files[adapt_golden.ADAPT_VECTORS_H] = adapt_golden.adapt_vectors_header()
     return files
 
 
