@@ -246,11 +246,16 @@ def test_the_acl_names_every_key_of_the_bridge_key_space(link):
     def allowed(rule: str, key: str) -> bool:
         return any(zenoh.KeyExpr(k).includes(zenoh.KeyExpr(key)) for k in rules[rule])
 
-    for key in (keys.range_array, keys.action, keys.telemetry, keys.hello,
-                keys.bridge_telemetry):
+    # Every key KeySpace names, so a key added there without a rule here fails this test.
+    names = [n for n, v in vars(KeySpace).items() if isinstance(v, property)
+             and n not in ("prefix", "all")]
+    data = [getattr(keys, n) for n in names if not n.startswith("cmd_")]
+    cmds = [getattr(keys, n) for n in names if n.startswith("cmd_")]
+    assert len(data) >= 6 and len(cmds) >= 3, names
+    for key in data:
         assert allowed("robot_data_put", key) and allowed("robot_data_receive", key), key
         assert not allowed("cmd_put", key), key
-    for key in (keys.cmd_model_update, keys.cmd_range_array):
+    for key in cmds:
         assert allowed("cmd_put", key) and allowed("cmd_receive", key), key
         assert not allowed("robot_data_put", key) and not allowed("robot_data_receive", key)
     assert allowed("read_declare", keys.all)
