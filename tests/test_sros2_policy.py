@@ -51,7 +51,13 @@ def test_only_the_sensor_sources_may_publish_frames_and_layouts():
 
 def test_every_node_of_the_stack_has_an_enclave():
     assert set(grants()) == {"sim_node", "bridge_node", "policy_node", "learner_node",
-                             "teleop_node", "demonstrator_node", "recorder_node"}
+                             "teleop_node", "demonstrator_node", "recorder_node",
+                             "navhd_adapt"}
+
+
+def test_only_the_adapt_cli_may_ask_for_on_board_learning_and_only_the_bridge_answers():
+    assert publishers_of("adapt_request") == {"navhd_adapt"}
+    assert publishers_of("adapt_reply") == {"bridge_node"}
 
 
 @pytest.mark.ros

@@ -44,11 +44,28 @@
             <topic>telemetry</topic>
             <topic>bridge_node/telemetry</topic>
             <topic>bridge_node/hello</topic>
+            <topic>adapt_reply</topic>
           </topics>
           <topics subscribe="ALLOW">
             <topic>range_array</topic>
             <topic>sensor_layout</topic>
             <topic>model_update</topic>
+            <!-- host drive mode obeys Actions; on-board learning takes COMMANDED ones as labels -->
+            <topic>action</topic>
+            <!-- signed on-board learning requests (navhd adapt); the bridge verifies each -->
+            <topic>adapt_request</topic>
+          </topics>
+        </profile>
+      </profiles>
+    </enclave>
+    <enclave path="/microbot/navhd_adapt">
+      <profiles>
+        <profile ns="/microbot" node="navhd_adapt">
+          <topics publish="ALLOW">
+            <topic>adapt_request</topic>
+          </topics>
+          <topics subscribe="ALLOW">
+            <topic>adapt_reply</topic>
           </topics>
         </profile>
       </profiles>
