@@ -18,6 +18,9 @@ def sample_messages() -> dict[str, object]:
 
     from navhd_msgs.msg import (
         Action,
+        AdaptCommand,
+        AdaptReply,
+        AdaptRequest,
         DriveMode,
         Hello,
         ModelChunk,
@@ -43,6 +46,10 @@ def sample_messages() -> dict[str, object]:
         for i in range(3)
     ]
     blob = bytes(range(256)) * 3
+    # every field away from its default, the answer fields included
+    adapt = AdaptCommand(command=AdaptCommand.IMITATION | AdaptCommand.REINFORCE, rate=64,
+                         max_step=AdaptCommand.MAX_STEP, close_mm=250, rollback_below=-12800,
+                         updates=1000, refused=2, frames=1500, reward_avg=-300, rolled_back=1)
     return {
         "sensor_msgs/msg/Range": Range(
             header=header,
@@ -114,6 +121,15 @@ def sample_messages() -> dict[str, object]:
             num_actions=Action.NUM_ACTIONS,
         ),
         "navhd_msgs/msg/DriveMode": DriveMode(mode=DriveMode.HOST),
+        "navhd_msgs/msg/AdaptCommand": adapt,
+        "navhd_msgs/msg/AdaptRequest": AdaptRequest(
+            sequence=1765500001, command=adapt, key_id="0123456789abcdef",
+            signature=bytes(range(64))),
+        "navhd_msgs/msg/AdaptReply": AdaptReply(
+            header=header, sequence=1765500001, refused="", state=adapt,
+            model=ModelUpdate(header=header, model_version=5,
+                              format=ModelUpdate.FORMAT_FIXED_POINT, data=blob,
+                              crc32=zlib.crc32(blob))),
     }
 
 
