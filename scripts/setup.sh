@@ -127,4 +127,20 @@ if ! fresh packages "$h"; then
   echo 'import os, sys; os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)' > "$site/navhd_ament_prefix.pth"
   stamp packages "$h"
 fi
+# --- 6. bytecode -------------------------------------------------------------------------------
+# Where PYTHONDONTWRITEBYTECODE is set (it is on the CI machines), no import ever writes a .pyc,
+# so every process compiled torch from source again: `import torch, torch._dynamo` took 8.5 s of
+# CPU instead of 3.3 s (measured 2026-12-16), and the suite starts well over a hundred such
+# processes. compileall writes them once (about 50 s on 2 cores); a few files in the wheels
+# (py2-only test data) do not compile, which is why its exit status is not the test here.
+h=$(cat "$STAMPS/python-deps" "$STAMPS/navhd-msgs" "$STAMPS/tf2-msgs" 2>/dev/null | sha256sum | cut -c1-16)
+site=$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+if ! fresh bytecode "$h"; then
+  say "compiling the venv's Python files to bytecode (once per install)"
+  "$VENV/bin/python" -m compileall -q -j 0 "$site" > build/compileall.log 2>&1 || true
+  "$VENV/bin/python" -c 'import importlib.util as u, os, sys, torch
+sys.exit(0 if os.path.exists(u.cache_from_source(torch.__file__)) else 1)' \
+    || die "compileall wrote no bytecode for torch (see build/compileall.log)"
+  stamp bytecode "$h"
+fi
 say "ready: $VENV ($("$VENV/bin/python" --version))"
