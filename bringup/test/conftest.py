@@ -4,12 +4,11 @@ smoke tests share one grid (`smoke_results`); tests whose subject is a command, 
 run it in this process (`navhd_cli`)."""
 from __future__ import annotations
 
-import contextlib
-import io
 import os
 import subprocess
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -40,17 +39,36 @@ def smoke_results(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return results
 
 
+@dataclass
+class CliResult:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
 @pytest.fixture
-def navhd_cli() -> Callable[..., str]:
-    """`navhd ARGS` in this process (no interpreter start, no torch import): asserts that it
-    exits 0 and returns what it printed on stdout."""
+def navhd(capsys: pytest.CaptureFixture[str]) -> Callable[..., CliResult]:
+    """`navhd ARGS` in this process (no interpreter start, no torch import): its exit status and
+    what it printed; with check (the default) a non-zero status fails the test."""
     from navhd_bringup.cli import main
 
-    def run(*args: str) -> str:
-        out = io.StringIO()
-        with contextlib.redirect_stdout(out):
-            status = main(list(args))
-        assert status == 0, (args, status, out.getvalue()[-2000:])
-        return out.getvalue()
+    def call(*args: str, check: bool = True) -> CliResult:
+        capsys.readouterr()  # only this command's output
+        try:
+            code = main(list(args))
+        except SystemExit as exc:  # as the interpreter ends `python -m navhd_bringup`
+            if isinstance(exc.code, str):
+                print(exc.code, file=sys.stderr)
+            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+        out, err = capsys.readouterr()
+        if check and code != 0:
+            raise AssertionError(f"navhd {' '.join(args)} failed ({code}):\n{err[-3000:]}")
+        return CliResult(int(code or 0), out, err)
 
-    return run
+    return call
+
+
+@pytest.fixture
+def navhd_cli(navhd: Callable[..., CliResult]) -> Callable[..., str]:
+    """`navhd ARGS` in this process, which must exit 0: what it printed on stdout."""
+    return lambda *args: navhd(*args).stdout

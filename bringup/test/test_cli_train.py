@@ -16,13 +16,11 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from navhd_bringup.cli import main
 from toy_env import demonstrator, make_vector
 
 from navhd.checkpoint import load_checkpoint
@@ -39,33 +37,6 @@ def _env() -> dict[str, str]:
     env["PYTHONPATH"] = os.pathsep.join([str(TEST_DIR), env.get("PYTHONPATH", "")])
     env["OMP_NUM_THREADS"] = "1"
     return env
-
-
-@dataclass
-class Result:
-    returncode: int
-    stdout: str
-    stderr: str
-
-
-@pytest.fixture
-def navhd(capsys: pytest.CaptureFixture[str]):
-    """`navhd ARGS` in this process: its exit status and what it printed."""
-
-    def call(*args: str, check: bool = True) -> Result:
-        capsys.readouterr()  # only this command's output
-        try:
-            code = main(list(args))
-        except SystemExit as exc:  # as the interpreter ends `python -m navhd_bringup`
-            if isinstance(exc.code, str):
-                print(exc.code, file=sys.stderr)
-            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
-        out, err = capsys.readouterr()
-        if check and code != 0:
-            raise AssertionError(f"navhd {' '.join(args)} failed:\n{err[-3000:]}")
-        return Result(code, out, err)
-
-    return call
 
 
 def rows(path: Path) -> list[dict[str, str]]:
