@@ -316,3 +316,51 @@ def test_the_committed_results_md_is_what_navhd_report_writes():
     files = build_report(REPO / "results", out)
     stale = stale_files(files, out)
     assert not stale, f"stale: {[str(p.relative_to(REPO)) for p in stale]}; run `navhd report`"
+
+
+def test_recipe_is_read_from_the_run_id():
+    from navhd_bringup.experiments.sections import recipe_of
+
+    for run, model, recipe in [("navhd-s0", "navhd", "paper"),
+                               ("navhd-d108-s3", "navhd", "paper"),
+                               ("navhd-robust-s2", "navhd", "robust"),
+                               ("dnn-qual-robust-d108-s1", "dnn-qual", "robust"),
+                               ("navhd-notrig-s4", "navhd-notrig", "paper")]:
+        assert recipe_of({"run": run, "model": model}) == recipe, run
+
+
+def test_recipes_get_their_own_rows_and_the_oracle_is_the_ceiling(tmp_path):
+    """The robust spec trains the same models under two recipes: pooling them would make each
+    seed count twice; the oracle's distance is the ceiling each row is given a fraction of."""
+    rng = np.random.default_rng(7)
+    res = tmp_path / "results"
+    curves = _curves("robust", ["navhd"], {}, rng)
+    for r in _curves("robust", ["navhd"], {}, rng):
+        curves.append({**r, "run": r["run"].replace("navhd-", "navhd-robust-"),
+                       "eval_reward_mean": float(r["eval_reward_mean"]) + 300})
+    _write(res / "robust" / schema.CURVES, schema.CURVES_COLUMNS, curves)
+    episodes = []
+    for run, policy, dist in [("navhd-s{}", "float", 2.0), ("navhd-robust-s{}", "float", 3.0),
+                              ("navhd-s{}", "oracle", 8.0)]:
+        for seed in SEEDS:
+            for k in range(4):
+                episodes.append({
+                    "experiment": "robust", "run": run.format(seed), "model": "navhd",
+                    "seed": seed, "sensors": 8, "train_episodes": 1000,
+                    "train_profile": "nominal", "eval_profile": "field", "policy": policy,
+                    "eval_seed": schema.TEST_SEED_BASE + seed, "episode": k,
+                    "reward": "0.0", "distance": f"{dist:.3f}", "collision": 1, "length": 9})
+    _write(res / "robust" / schema.EPISODES, schema.EPISODES_COLUMNS, episodes)
+    out = tmp_path / "RESULTS.md"
+    files = build_report(res, out, specs=tmp_path / "no-specs")
+    section = _section(files[out].decode(), "robust")
+    paper = _row(section, "navhd, paper recipe")
+    robust = _row(section, "navhd, robust recipe")
+    assert paper[1] == robust[1] == str(len(SEEDS)) and paper[4] == "(reference)"
+    assert float(robust[2]) > float(paper[2]) + 200  # the curves' headline, not pooled
+    field = section[section.index("**field, distance (m)**"):]
+    assert "of the oracle's" in field.splitlines()[2]
+    oracle = _row(field, "oracle (full state, searches with the simulator)")
+    assert oracle[2] == "8.00" and oracle[-2] == "1.00"
+    assert _row(field, "navhd, paper recipe")[-2] == "0.25"
+    assert _row(field, "navhd, robust recipe")[-2] == "0.38"

@@ -22,6 +22,16 @@ MODEL_ORDER = ["navhd", "dnn", "reacthd", "dnn-qual", "reacthd-qual", "ldc", "na
                "navhd-perm", "onlinehd"]
 REFERENCE_MODEL = "navhd"
 REFERENCE_SENSORS = 8
+PAPER_RECIPE = "paper"
+ORACLE_POLICY = "oracle"
+
+
+def recipe_of(row: Row) -> str:
+    """A row's training recipe, from its run id (spec.run_id: "navhd-s0", "navhd-d108-s0",
+    "navhd-robust-s0", "navhd-robust-d108-s0"); the CSVs name it nowhere else."""
+    parts = [p for p in str(row["run"])[len(str(row["model"])):].split("-") if p][:-1]
+    named = [p for p in parts if not (p[:1] == "d" and p[1:].isdigit())]
+    return named[0] if named else PAPER_RECIPE
 BORROW_FROM = "fig4a"
 """Where a figure without NavHD runs of its own (4c, 4d) takes its NavHD curves from."""
 
@@ -35,15 +45,22 @@ class Group:
     policy: str = "float"
     source: str = ""
     """The experiment its runs come from when not the one reported (borrowed reference)."""
+    recipe: str = PAPER_RECIPE
+    """The training recipe (`navhd train --recipe`) of its runs."""
 
-    def sort_key(self) -> tuple[int, str, int, int, str, str]:
+    def sort_key(self) -> tuple[int, str, int, int, str, str, bool, str]:
         rank = MODEL_ORDER.index(self.model) if self.model in MODEL_ORDER else len(MODEL_ORDER)
-        return (rank, self.model, self.sensors, self.policy != "float", self.policy, self.source)
+        return (rank, self.model, self.sensors, self.policy != "float", self.policy, self.source,
+                self.recipe != PAPER_RECIPE, self.recipe)
 
-    def label(self, with_sensors: bool) -> str:
+    def label(self, with_sensors: bool, with_recipe: bool = False) -> str:
+        if self.policy == ORACLE_POLICY:  # plays the world itself, whatever model it is filed by
+            return "oracle (full state, searches with the simulator)"
         text = self.model
         if with_sensors:
             text += f" ({self.sensors} sensors)"
+        if with_recipe and self.policy in ("float", "firmware"):
+            text += f", {self.recipe} recipe"
         if self.policy == "firmware":
             text += ", firmware in the loop"
         elif self.policy != "float":
@@ -165,7 +182,8 @@ def _comparison_rows(samples: dict[Group, list[float]], refs: dict[Group, Group 
 
 def _reference(groups: Iterable[Group]) -> Group | None:
     navhd = sorted((g for g in groups if g.model == REFERENCE_MODEL and g.policy == "float"),
-                   key=lambda g: (g.sensors != REFERENCE_SENSORS, g.sensors, g.source))
+                   key=lambda g: (g.sensors != REFERENCE_SENSORS, g.recipe != PAPER_RECIPE,
+                                  g.sensors, g.source, g.recipe))
     return navhd[0] if navhd else None
 
 
@@ -187,7 +205,8 @@ class Sink:
 def _curve_runs(rows: list[Row], source: str = "") -> dict[Group, dict[str, list[Row]]]:
     runs: dict[Group, dict[str, list[Row]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
-        runs[Group(r["model"], int(r["sensors"]), source=source)][r["run"]].append(r)
+        runs[Group(r["model"], int(r["sensors"]), source=source, recipe=recipe_of(r))][
+            r["run"]].append(r)
     for by_run in runs.values():
         for run_rows in by_run.values():
             run_rows.sort(key=lambda r: r["episode"])
@@ -216,9 +235,10 @@ def curves_section(rep: Sink, exp: str, rows: list[Row]) -> list[str]:
                 out.append("")
     groups = sorted(runs, key=Group.sort_key)
     many = len({g.sensors for g in groups}) > 1
+    recipes = len({g.recipe for g in groups}) > 1
 
     def label(g: Group) -> str:
-        return g.label(many)
+        return g.label(many, recipes)
 
     series = []
     for g in groups:
@@ -264,11 +284,14 @@ def _at_exact(run_rows: list[Row], episode: float) -> float:
 def episodes_section(rep: Sink, exp: str, rows: list[Row]) -> list[str]:
     out: list[str] = []
     profiles = sorted({r["eval_profile"] for r in rows}, key=lambda p: (p != "nominal", p))
-    groups = sorted({Group(r["model"], int(r["sensors"]), r["policy"]) for r in rows},
-                    key=Group.sort_key)
+    groups = sorted({_episode_group(r) for r in rows}, key=Group.sort_key)
     many = len({g.sensors for g in groups}) > 1
+    recipes = len({g.recipe for g in groups if g.policy != ORACLE_POLICY}) > 1
     trained = sorted({r["train_profile"] for r in rows})
-    out.append(f"Test episodes of the final policies (the last checkpoint of each run, trained in "
+    final = ("the last checkpoint of each run" if not recipes else
+             "each run's policy as its recipe chooses it: the paper's last checkpoint, the robust "
+             "recipe's best.pt (docs/ROBUST.md)")
+    out.append(f"Test episodes of the final policies ({final}, trained in "
                f"{', '.join(trained)} for {_span(r['train_episodes'] for r in rows)} episodes), "
                f"on test seeds {schema.TEST_SEED_BASE} + training seed, disjoint from training "
                f"and validation. The unit for the tests is the training seed (its mean over its "
@@ -280,8 +303,7 @@ def episodes_section(rep: Sink, exp: str, rows: list[Row]) -> list[str]:
     by_seed: dict[tuple[str, Group], dict[float, list[Row]]] = defaultdict(
         lambda: defaultdict(list))
     for r in rows:
-        g = Group(r["model"], int(r["sensors"]), r["policy"])
-        by_seed[(r["eval_profile"], g)][r["seed"]].append(r)
+        by_seed[(r["eval_profile"], _episode_group(r))][r["seed"]].append(r)
 
     bars = []
     for prof in profiles:
@@ -289,7 +311,8 @@ def episodes_section(rep: Sink, exp: str, rows: list[Row]) -> list[str]:
             if (prof, g) in by_seed:
                 s = summarize([_mean(e["distance"] for e in eps)
                                for eps in by_seed[(prof, g)].values()])
-                bars.append(Bar(Group(g.model, g.sensors).label(many), f"{prof}, {g.policy}",
+                bars.append(Bar(Group(g.model, g.sensors, recipe=g.recipe).label(many, recipes),
+                                f"{prof}, {g.policy}",
                                 s.mean, s.lo, s.hi))
     out.append(rep.plot(f"{exp}-episodes.png", bars_png(
         bars, title=f"{exp}: distance before a collision, mean and 95% CI over seeds",
@@ -303,22 +326,37 @@ def episodes_section(rep: Sink, exp: str, rows: list[Row]) -> list[str]:
             samples = {g: [_mean(e[key] for e in eps) for eps in by_seed[(prof, g)].values()]
                        for g in mine}
 
+            # the oracle's mean in this world, when it played it: the ceiling beside each row
+            oracle = [_mean(v) for g, v in samples.items() if g.policy == ORACLE_POLICY]
+            ceiling = oracle[0] if key == "distance" and len(oracle) == 1 else None
             extra = {}
             for g in mine:
                 eps = [e for es in by_seed[(prof, g)].values() for e in es]
                 s = summarize([e[key] for e in eps])
                 hits = sum(e["collision"] for e in eps)
                 extra[g] = [str(s.n), _ci(s, digits), f"{hits}/{s.n}"]
+                if ceiling is not None:
+                    extra[g].append(f"{_mean(samples[g]) / ceiling:.2f}" if ceiling > 0
+                                    else "–")
             out.append(f"**{prof}, {name}**")
             out.append("")
             head = ["model", "n (seeds)", f"mean {name}", "95% CI (seeds)", "Welch p vs NavHD",
                     "Mann-Whitney p vs NavHD", "n (episodes)", "95% CI (episodes)",
-                    "collisions", "paper"]
+                    "collisions", *(["of the oracle's"] if ceiling is not None else []),
+                    "paper"]
             table = f"{prof} {key}"
             out += _table(head, _comparison_rows(
-                samples, {g: ref for g in mine}, {g: g.label(many) for g in mine}, digits,
-                {g: _paper(exp, table, g) for g in mine}, extra))
+                samples, {g: ref for g in mine}, {g: g.label(many, recipes) for g in mine},
+                digits, {g: _paper(exp, table, g) for g in mine}, extra))
     return out
+
+
+def _episode_group(r: Row) -> Group:
+    """A test row's group; the oracle plays the worlds, not a run's policy, so it has no
+    recipe of its own (it is attached to the paper's runs only for their test seeds)."""
+    policy = str(r["policy"])
+    recipe = PAPER_RECIPE if policy == ORACLE_POLICY else recipe_of(r)
+    return Group(str(r["model"]), int(r["sensors"]), policy, recipe=recipe)
 
 
 def _mean(values: Iterable[float]) -> float:
