@@ -165,7 +165,12 @@ def test_dqn_replays_transitions_from_a_bag(tmp_path, storage):
         timeout=60,
     )
     assert "replaying 400 transitions" in log
-    assert updates[0].model_version == 1
+    # The topic is latched at depth 1 and the learner publishes every 30 updates: a listener
+    # whose discovery finished late (a loaded machine) sees a later version first, so the log
+    # says which was the first, and what arrived must be in order from there.
+    assert "published model v1 " in log
+    versions = [u.model_version for u in updates]
+    assert versions[0] >= 1 and versions == sorted(set(versions)), versions
     assert Policy.from_checkpoint(updates[0].data.tobytes()).num_sensors == 8
 
 

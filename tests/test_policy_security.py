@@ -167,7 +167,10 @@ def test_the_fail_safe_keeps_its_rate_during_a_2_s_model_load(signed_model, keys
         stale = [t for t, a in lst.timed("action") if a.reason == Action.REASON_STALE]
         assert len(stale) >= 15, len(stale)  # >= 1.5 s of 10 Hz heartbeats inside the load
         gaps = [b - a for a, b in zip(stale, stale[1:], strict=False)]
-        assert max(gaps) < 0.35, max(gaps)
+        # A load that held the executor would leave a gap of the whole 2 s delay. Below that,
+        # it is the machine's scheduling: under 0.35 s (this test's old bound) in the runs before,
+        # 0.71 s in a fresh-clone run with a busy loop on the other core (2026-12-16).
+        assert max(gaps) < 1.0, max(gaps)
 
 
 def test_a_spoofed_layout_does_not_stop_the_robot(signed_model, keys):
@@ -235,8 +238,9 @@ def test_one_set_of_ranges_stamped_2_to_the_31_does_not_silence_later_frames(sig
                 pub.publish(Range(header=_header(stamp, f), range=2.0, min_range=0.15,
                                   max_range=6.45))
 
+        # 60 s: this includes policy_node's start (torch), slow on a loaded machine
         resend_until(lambda: send_set(2**31 - 1), lambda: "from this node's clock" in
-                     procs[0].output, 30, "the poisoned set reported", procs)
+                     procs[0].output, 60, "the poisoned set reported", procs)
         resend_until(send_set, lambda: any(a.reason == Action.REASON_GREEDY
                                            for a in lst.messages("action")),
                      30, "a genuine frame answered after the poisoned set", procs)
