@@ -120,17 +120,24 @@ class FakeFirmware:
 
     # --- sending ----------------------------------------------------------------------------
     def send(self, fields) -> None:
-        self.send_raw(encode_frame(type(fields).TYPE_ID, self.seq, fields))
-        self.seq = (self.seq + 1) % 256
+        # The peer's own thread (answers) and the test's (frames it injects) both send: the
+        # sequence number is taken and written under one lock, or two frames could share a
+        # number and the bridge would count 256 "missing" frames (seen once on a loaded run).
+        with self._lock:
+            self._write(encode_frame(type(fields).TYPE_ID, self.seq, fields))
+            self.seq = (self.seq + 1) % 256
 
     def send_raw(self, data: bytes) -> None:
         with self._lock:
-            fd = self.port.master
-            if fd is not None:
-                try:
-                    os.write(fd, data)
-                except OSError:
-                    pass
+            self._write(data)
+
+    def _write(self, data: bytes) -> None:
+        fd = self.port.master
+        if fd is not None:
+            try:
+                os.write(fd, data)
+            except OSError:
+                pass
 
     def hello(self) -> Hello:
         return Hello(
