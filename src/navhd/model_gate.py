@@ -36,6 +36,12 @@ class UpdateRefused(ValueError):
         self.cause = cause
 
 
+def message_bytes(field) -> bytes:
+    """A uint8[] field as bytes: rclpy gives array.array or numpy, rosbags / zenoh decoders
+    a bytes-like."""
+    return field.tobytes() if hasattr(field, "tobytes") else bytes(field)
+
+
 @dataclass(frozen=True)
 class Update:
     """One model update as it arrived (navhd_msgs/ModelUpdate's fields)."""
@@ -50,11 +56,8 @@ class Update:
 
     @classmethod
     def from_msg(cls, msg, origin: str = "model_update") -> Update:
-        def raw(field) -> bytes:
-            return field.tobytes() if hasattr(field, "tobytes") else bytes(field)
-
-        return cls(int(msg.model_version), int(msg.format), raw(msg.data), int(msg.crc32),
-                   str(msg.key_id), raw(msg.signature), origin)
+        return cls(int(msg.model_version), int(msg.format), message_bytes(msg.data),
+                   int(msg.crc32), str(msg.key_id), message_bytes(msg.signature), origin)
 
 
 class ModelGate:

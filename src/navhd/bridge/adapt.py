@@ -44,7 +44,7 @@ from navhd.export.adapt import (
     DEFAULT_ROLLBACK_BELOW_Q8,
     MAX_STEP,
 )
-from navhd.model_gate import ModelGate, Update, UpdateRefused
+from navhd.model_gate import ModelGate, Update, UpdateRefused, message_bytes
 from navhd.security.signing import Signer, TrustStore
 from navhd.wire import AdaptCommand, ModelChunk
 
@@ -132,12 +132,11 @@ class Request:
     @classmethod
     def from_msg(cls, msg, origin: str = "adapt_request") -> Request:
         c = msg.command
-        sig = msg.signature
         return cls(int(msg.sequence),
                    AdaptCommand(command=int(c.command), rate=int(c.rate),
                                 max_step=int(c.max_step), close_mm=int(c.close_mm),
                                 rollback_below=int(c.rollback_below)),
-                   str(msg.key_id), sig.tobytes() if hasattr(sig, "tobytes") else bytes(sig),
+                   str(msg.key_id), message_bytes(msg.signature),
                    origin)
 
     @property
