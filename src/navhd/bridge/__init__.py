@@ -3,8 +3,10 @@
 `link.BridgeLink` keeps the serial link up (handshake, silence, reconnect) and sends model
 updates; `gate.FirmwareGate` decides which updates from the network may reach the firmware
 (navhd.model_gate: signature, newer than the firmware's model); `uploader.ModelUploader`
-decides which model the firmware should run and sends it from its own thread; `chunking` checks
-and cuts fixed-point blobs; `keys.KeySpace` names the zenoh keys; `zenoh_mirror` configures and
+decides which model the firmware should run and sends it from its own thread;
+`onboard.OnboardLearning` drives the firmware's on-board learning (AdaptCommands admitted by
+`adapt.AdaptGate`, their answers, the read-back of its model); `chunking` checks and cuts
+fixed-point blobs; `keys.KeySpace` names the zenoh keys; `zenoh_mirror` configures and
 opens the zenoh session. `navhd.nodes.bridge_node` is the ROS adapter on top.
 """
 
@@ -21,6 +23,7 @@ from navhd.bridge.link import (
     StampMap,
     UploadResult,
 )
+from navhd.bridge.onboard import OnboardLearning, OnboardReply
 from navhd.bridge.uploader import ModelUploader, Submitted, UploaderState
 
 __all__ = [
@@ -34,6 +37,8 @@ __all__ = [
     "LinkState",
     "LinkStats",
     "ModelUploader",
+    "OnboardLearning",
+    "OnboardReply",
     "Outcome",
     "StampMap",
     "Submitted",

@@ -21,7 +21,7 @@ Host -> firmware:
   range_array (navhd_msgs/RangeArray, sensor QoS)  mode "host_driven": forwarded to the firmware,
                                                    which infers on them (hardware in the loop)
   zenoh navhd/<robot>/cmd/model_update, navhd/<robot>/cmd/range_array: the same, from zenoh
-On-board learning (navhd.bridge.adapt):
+On-board learning (navhd.bridge.OnboardLearning, requests admitted by navhd.bridge.adapt):
   AdaptCommand frame at every link-up and firmware Hello while learning is wanted: parameter
                                         `adapt` (off | imitation | reinforce |
                                         imitation+reinforce) and adapt_* at start-up, or the
@@ -42,9 +42,10 @@ sees it: signed by one of `trusted_keys` and newer, or, with the development swi
 counted per cause and logged once per cause; undecodable zenoh payloads are counted and their
 log throttled, so a flood from the network cannot flood the log.
 
-The link logic (handshake, silence, reconnect, chunking) and the upload policy (which model the
-firmware should run, resent after a reboot, the newest one sent last) are navhd.bridge
-(`BridgeLink`, `ModelUploader`); this is the adapter.
+The link logic (handshake, silence, reconnect, chunking), the upload policy (which model the
+firmware should run, resent after a reboot, the newest one sent last) and on-board learning
+(which AdaptCommands go out, their answers paired in order, the read-back, labels) are
+navhd.bridge (`BridgeLink`, `ModelUploader`, `OnboardLearning`); this is the adapter.
 docs/BRIDGE.md describes the key space, the link protocol and the zenoh configuration.
 """
 
@@ -71,24 +72,15 @@ from navhd.bridge import (
     LinkEvents,
     LinkState,
     ModelUploader,
+    OnboardLearning,
+    OnboardReply,
     Outcome,
     Submitted,
     UploadResult,
     robot_from_namespace,
 )
 from navhd.bridge import convert as cv
-from navhd.bridge.adapt import (
-    BUSY,
-    COMMANDS,
-    MAX_REQUEST_BYTES,
-    START_MODES,
-    TOO_LARGE,
-    AdaptGate,
-    ReadBack,
-    ReadBackError,
-    Request,
-    check_command,
-)
+from navhd.bridge.adapt import START_MODES, AdaptGate, Request, command
 from navhd.bridge.zenoh_mirror import ZenohMirror, config_from_file, describe, zenoh_config
 from navhd.export import adapt as adapt_rule
 from navhd.layout import load_layout
@@ -114,8 +106,6 @@ DRIVES = {"onboard": DriveMode.ONBOARD, "host": DriveMode.HOST}
 STOP_PERIOD = 0.5  # s between fail-safe STOPs while the link is down
 BAD_INPUT_LOG_PERIOD = 5.0  # s between log lines about bad input from the network
 REFUSALS_LOG_PERIOD = 10.0  # s between summaries of what was counted and not logged meanwhile
-READ_TIMEOUT = 5.0  # s for the firmware's read-back (8 KB at 115200 baud is 0.7 s)
-ANSWER_TIMEOUT = 2.0  # s an AdaptCommand's answer is waited for before its request is forgotten
 
 
 @dataclass(frozen=True)
@@ -212,8 +202,9 @@ class BridgeNode(Node):
         self._summarized: tuple = ((), (), 0, 0)
         self._last_summary = -float("inf")
         trust = self._trust(p["trusted_keys"])
-        self.expected_sensors = expected
-        self._init_adapt(p)
+        # a TrustStore of its own: its floor is the request sequence, not a model version
+        self.adapt_gate = AdaptGate(self.keys.robot, self._trust(p["trusted_keys"]))
+        adapt_start = self._adapt_start(p)
 
         self._make_topics()
         self.link = BridgeLink(
@@ -233,8 +224,8 @@ class BridgeNode(Node):
                 on_action=self._while_up(self.on_fw_action),
                 on_telemetry=self._while_up(self.on_fw_telemetry),
                 on_drive_mode=self._while_up(self.on_fw_drive_mode),
-                on_adapt_command=self._while_up(self.on_fw_adapt),
-                on_model_chunk=self._while_up(self.on_fw_model_chunk),
+                on_adapt_command=self._while_up(lambda a: self.onboard.on_fw_adapt(a)),
+                on_model_chunk=self._while_up(lambda c: self.onboard.on_fw_model_chunk(c)),
             ),
             clock=lambda: cv.from_time(self.get_clock().now().to_msg()),
         )
@@ -244,6 +235,9 @@ class BridgeNode(Node):
         self.updates = FirmwareGate(
             self.uploader, trust, p["allow_unsigned_models"], on_outcome=self.on_update_outcome
         )
+        self.onboard = OnboardLearning(self.link, self.adapt_gate, adapt_start,
+                                       on_reply=self.on_adapt_reply, log=self.get_logger(),
+                                       log_period=BAD_INPUT_LOG_PERIOD)
         self._warn_about_updates(trust)
         if self.drive == "host":
             self.get_logger().warning(
@@ -251,7 +245,7 @@ class BridgeNode(Node):
                 f"publishes on {self.resolve_topic_name(ri.ACTION)} (policy_node, teleop_node); "
                 f"the firmware stops them {DriveMode.HOST_TIMEOUT_MS} ms after the last one. "
                 f"Not over zenoh. Secure the graph (SROS2, docs/SECURITY.md) on a shared network")
-        # its callbacks may come at once: link, uploader and gate exist
+        # its callbacks may come at once: link, uploader, gate and on-board learning exist
         self.zenoh, zenoh_text = self._make_zenoh(p)
         self.uploader.start()
         self.link.start()
@@ -265,28 +259,15 @@ class BridgeNode(Node):
             f"{self.adapt_gate.mode}"
         )
 
-    def _init_adapt(self, p: dict) -> None:
-        """On-board learning: the start-up command, the gate for requests, the read-back."""
-        self.adapt_gate = AdaptGate(self.keys.robot, self._trust(p["trusted_keys"]))
-        start = None
-        if p["adapt"] != "off":
-            start = wire.AdaptCommand(command=START_MODES[p["adapt"]], rate=p["adapt_rate"],
-                                      max_step=p["adapt_max_step"], close_mm=p["adapt_close_mm"],
-                                      rollback_below=p["adapt_rollback_below"])
-            try:
-                check_command(start)
-            except UpdateRefused as exc:
-                raise ParameterError(f"{self.get_name()}: parameters 'adapt_*': {exc}") from None
-        # The ON command the firmware should run, (re)sent at link-up and at its Hellos; None:
-        # learning not wanted (off at start-up, a trusted OFF / ROLLBACK, an automatic rollback).
-        self.adapt_wanted: wire.AdaptCommand | None = start
-        self._adapt_lock = threading.Lock()
-        self._adapt_sent: list[tuple[int, int, float]] = []  # (sequence, command, when) unanswered
-        self._read_cond = threading.Condition()
-        self._read: ReadBack | None = None
-        self._read_outcome: CheckedBlob | str | None = None
-        self._read_state: wire.AdaptCommand | None = None
-        self.unexpected_chunks = 0
+    def _adapt_start(self, p: dict) -> wire.AdaptCommand | None:
+        """The ON command of the parameters `adapt` and adapt_*, or None for off."""
+        if p["adapt"] == "off":
+            return None
+        try:
+            return command(p["adapt"], p["adapt_rate"], p["adapt_max_step"], p["adapt_close_mm"],
+                           p["adapt_rollback_below"])
+        except UpdateRefused as exc:
+            raise ParameterError(f"{self.get_name()}: parameters 'adapt_*': {exc}") from None
 
     def _trust(self, paths: list[str]) -> TrustStore | None:
         if not paths:
@@ -421,7 +402,7 @@ class BridgeNode(Node):
         self.updates.firmware_reports(hello.model_version)
         self.firmware_drive = None
         self._send_drive_mode()
-        self._send_wanted_adapt()
+        self.onboard.rearm()
 
     def on_link_down(self, down: LinkDown) -> None:
         if self.down_since is None:
@@ -435,7 +416,7 @@ class BridgeNode(Node):
         if self.link.state is LinkState.UP:  # the handshake's Hello is reported by on_link_up
             self.updates.firmware_reports(hello.model_version)
             self._send_drive_mode()  # a Hello may be a reboot, which is back on board
-            self._send_wanted_adapt()  # ... and learns no more; a new model starts learning off
+            self.onboard.rearm()  # ... and learns no more; a new model starts learning off
         msg = cv.hello_to_ros(hello)
         self.hello_pub.publish(msg)
         self._mirror(self.keys.hello, msg)
@@ -604,140 +585,33 @@ class BridgeNode(Node):
                 f"model v{v} not sent ({result.detail}): sending it when the link is back"
             )
 
-    # --- on-board learning ------------------------------------------------------------------
-    def _send_wanted_adapt(self) -> None:
-        """The wanted ON command again (a new link, a rebooted firmware, a new model)."""
-        wanted = self.adapt_wanted
-        if wanted is not None:
-            self._send_adapt(0, wanted)
-
-    def _send_adapt(self, sequence: int, command: wire.AdaptCommand) -> bool:
-        """One AdaptCommand frame, its answer expected in order (the firmware answers each)."""
-        with self._adapt_lock:
-            now = time.monotonic()
-            self._adapt_sent = [e for e in self._adapt_sent if now - e[2] < ANSWER_TIMEOUT]
-            if not self.link.send(command):
-                return False
-            self._adapt_sent.append((sequence, command.command, now))
-        return True
-
+    # --- on-board learning (navhd.bridge.OnboardLearning) ----------------------------------
     def on_adapt_request(self, msg: AdaptRequest) -> None:
-        self._guarded(ri.ADAPT_REQUEST, self.submit_adapt,
+        self._guarded(ri.ADAPT_REQUEST, self.onboard.submit,
                       Request.from_msg(msg, ri.ADAPT_REQUEST))
 
     def on_zenoh_adapt(self, key: str, payload: bytes) -> None:
         self._guarded(key, self._on_zenoh_adapt, key, payload)
 
     def _on_zenoh_adapt(self, key: str, payload: bytes) -> None:
-        if len(payload) > MAX_REQUEST_BYTES:  # before anything is decoded
-            self._adapt_refused(0, "request", key, UpdateRefused(
-                TOO_LARGE, f"{len(payload)} bytes, an AdaptRequest has at most "
-                           f"{MAX_REQUEST_BYTES}"), self.adapt_gate.refuse(TOO_LARGE))
+        if self.onboard.too_large(key, len(payload)):  # before anything is decoded
             return
         msg = self._decode(key, payload, AdaptRequest)
         if msg is not None:
-            self.submit_adapt(Request.from_msg(msg, key))
+            self.onboard.submit(Request.from_msg(msg, key))
 
-    def submit_adapt(self, req: Request) -> None:
-        """Gate a request (navhd.bridge.AdaptGate) and send it; a READ goes to its own thread.
-        OFF and ROLLBACK are written at once from this thread: nothing queues them."""
-        reading = req.command.command == wire.AdaptCommand.READ
-        if reading:
-            with self._read_cond:  # one read-back at a time: reserved here, freed by its thread
-                busy = self._read is not None
-                if not busy:
-                    self._read = ReadBack(self.expected_sensors)
-            if busy:
-                self._adapt_refused(req.sequence, req.name, req.origin, UpdateRefused(
-                    BUSY, "a read-back is in progress"), self.adapt_gate.refuse(BUSY))
-                return
-        try:
-            self.adapt_gate.admit(req, None if reading else
-                                  lambda c: self._send_adapt(req.sequence, c))
-        except UpdateRefused as exc:
-            if reading:
-                with self._read_cond:
-                    self._read = None
-            self._adapt_refused(req.sequence, req.name, req.origin, exc,
-                                self.adapt_gate.first_of_cause(exc.cause))
-            return
-        code = req.command.command
-        if code in (wire.AdaptCommand.OFF, wire.AdaptCommand.ROLLBACK):
-            self.adapt_wanted = None
-        elif code in START_MODES.values():
-            self.adapt_wanted = req.command
-        self.get_logger().info(f"adapt request #{req.sequence} ({req.name}) from {req.origin} "
-                               f"(key {req.key_id}): sent to the firmware")
-        if reading:
-            threading.Thread(target=self._read_back, args=(req,), name="bridge-read-back",
-                             daemon=True).start()
-
-    def _adapt_refused(self, sequence: int, name: str, origin: str, exc: UpdateRefused,
-                       log: bool) -> None:
-        if log:
-            self.get_logger().error(
-                f"refusing adapt request #{sequence} ({name}) from {origin} ({exc.cause}): "
-                f"{exc}; further refusals for this cause are counted, not logged")
-        self._reply(AdaptReply(sequence=sequence, refused=exc.cause))
-
-    def _reply(self, reply: AdaptReply) -> None:
+    def on_adapt_reply(self, r: OnboardReply) -> None:
+        """From the thread that decided it (the executor, zenoh's, the link's, the read-back's)."""
+        reply = AdaptReply(sequence=r.sequence, refused=r.refused)
+        if r.state is not None:
+            reply.state = self._adapt_to_ros(r.state)
+        if r.model is not None:
+            reply.model = ModelUpdate(model_version=r.model.version,
+                                      format=ModelUpdate.FORMAT_FIXED_POINT,
+                                      data=r.model.blob, crc32=r.model.crc32)
         reply.header.stamp, reply.header.frame_id = self.get_clock().now().to_msg(), self.frame_id
         self.adapt_reply_pub.publish(reply)
         self._mirror(self.keys.adapt_reply, reply)
-
-    def _read_back(self, req: Request) -> None:
-        """The READ request's thread: no model transfer meanwhile (link.exclusive), READ, the
-        chunks assembled by on_fw_model_chunk, the reply with the model or why not."""
-        outcome: CheckedBlob | str = "not sent: the serial link is not up"
-        state = None
-        try:
-            with self.link.exclusive():
-                with self._read_cond:
-                    self._read_outcome, self._read_state = None, None
-                if self._send_adapt(req.sequence, wire.AdaptCommand(
-                        command=wire.AdaptCommand.READ)):
-                    with self._read_cond:
-                        got = self._read_cond.wait_for(lambda: self._read_outcome is not None,
-                                                       READ_TIMEOUT)
-                        outcome = self._read_outcome if got else (
-                            f"no whole read-back within {READ_TIMEOUT} s ("
-                            f"{self._read.received if self._read else 0} bytes)")
-                        state = self._read_state
-        finally:
-            with self._read_cond:
-                self._read = None
-        reply = AdaptReply(sequence=req.sequence)
-        if state is not None:
-            reply.state = self._adapt_to_ros(state)
-        if isinstance(outcome, CheckedBlob):
-            reply.model = ModelUpdate(model_version=outcome.version,
-                                      format=ModelUpdate.FORMAT_FIXED_POINT,
-                                      data=outcome.blob, crc32=outcome.crc32)
-            self.get_logger().info(f"read back model v{outcome.version} from the firmware "
-                                   f"({len(outcome.blob)} bytes) for request #{req.sequence}")
-        else:
-            reply.refused = f"read-back failed: {outcome}"
-            self.get_logger().error(f"adapt request #{req.sequence}: {reply.refused}")
-        self._reply(reply)
-
-    def on_fw_model_chunk(self, chunk: wire.ModelChunk) -> None:
-        with self._read_cond:
-            rb = self._read
-            if rb is None or self._read_outcome is not None:
-                self.unexpected_chunks += 1
-                self.get_logger().warning(
-                    f"a ModelChunk from the firmware with no read-back asked for "
-                    f"({self.unexpected_chunks} so far)",
-                    throttle_duration_sec=BAD_INPUT_LOG_PERIOD)
-                return
-            try:
-                checked = rb.feed(chunk)
-            except ReadBackError as exc:
-                self._read_outcome = str(exc)
-            else:
-                if checked is not None:
-                    self._read_outcome = checked
-            self._read_cond.notify_all()
 
     @staticmethod
     def _adapt_to_ros(c: wire.AdaptCommand) -> AdaptCommand:
@@ -746,51 +620,10 @@ class BridgeNode(Node):
                             updates=c.updates, refused=c.refused, frames=c.frames,
                             reward_avg=c.reward_avg, rolled_back=c.rolled_back)
 
-    def on_fw_adapt(self, answer: wire.AdaptCommand) -> None:
-        """The firmware's answer to an AdaptCommand, in order; one nobody asked for is an
-        automatic rollback (its running reward fell under rollback_below)."""
-        with self._adapt_lock:
-            sent = self._adapt_sent.pop(0) if self._adapt_sent else None
-        mode = COMMANDS.get(answer.command, str(answer.command))
-        if sent is None:
-            if answer.rolled_back:
-                self.adapt_wanted = None  # never re-armed by the bridge: a person decides
-                self.get_logger().warning(
-                    f"the firmware rolled its learning back by itself (running reward "
-                    f"{answer.reward_avg / 256:.2f} after {answer.frames} frames, "
-                    f"{answer.updates} updates); learning is off")
-            self._reply(AdaptReply(sequence=0, state=self._adapt_to_ros(answer)))
-            return
-        sequence, code, _ = sent
-        if code == wire.AdaptCommand.READ:
-            with self._read_cond:
-                self._read_state = answer  # the reply goes with the model
-            return
-        if code in START_MODES.values() and answer.command != code:
-            self.get_logger().error(f"the firmware refused learning {COMMANDS[code]} "
-                                    f"(it runs {mode})")
-        else:
-            self.get_logger().info(f"the firmware's learning: {mode} ({answer.updates} "
-                                   f"updates, {answer.frames} frames)")
-        self._reply(AdaptReply(sequence=sequence, state=self._adapt_to_ros(answer)))
-
     def on_label(self, msg: Action) -> None:
-        """Onboard drive: while the firmware learns from labels, a host Action of reason
-        COMMANDED (teleop_node's, demonstrator_node's) is one, for the decision it is stamped
-        with (the firmware's own stamp of it)."""
-        wanted = self.adapt_wanted
-        if (wanted is None or not wanted.command & wire.AdaptCommand.IMITATION
-                or msg.source == Action.SOURCE_FIRMWARE
-                or msg.reason != Action.REASON_COMMANDED):
-            return
-        try:
-            label = cv.action_from_ros(msg)
-        except wire.WireError as exc:
-            self.get_logger().error(f"cannot forward a label: {exc}",
-                                    throttle_duration_sec=BAD_INPUT_LOG_PERIOD)
-            return
-        label.header = self.link.firmware_stamp(label.header)
-        self.link.send(label)
+        """Onboard drive: a host Action is a label while the firmware learns from them
+        (OnboardLearning.label decides)."""
+        self.onboard.label(cv.action_from_ros(msg))
 
     # --- timers -----------------------------------------------------------------------------
     def on_failsafe(self) -> None:
@@ -865,6 +698,7 @@ class BridgeNode(Node):
     def destroy_node(self) -> None:
         self.link.close()
         self.uploader.close()
+        self.onboard.close()
         if self.zenoh is not None:
             self.zenoh.close()
         super().destroy_node()
