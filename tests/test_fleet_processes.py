@@ -15,7 +15,7 @@ import pytest
 from navhd_bringup.fleet.launch import LEARNER, Fleet, FleetPlan, free_port
 
 from navhd.fleet import keys
-from navhd.fleet.codec import encode_model_update
+from navhd.fleet.codec import decode_model_update, encode_model_update
 from navhd.fleet.session import make_config, open_session
 from navhd.fleet.stats import read_json
 from navhd.security.signing import generate_keypair
@@ -82,8 +82,12 @@ def test_three_actors_feed_one_learner_and_all_take_its_signed_models(fleet):
         replies = list(session.get(keys.MODEL_UPDATE, timeout=10.0))
         latest = next(r.ok.payload.to_bytes() for r in replies if r.ok is not None)
         rogue = encode_model_update(4_000_000_000, b"x" * 64, time.time_ns())
-        wait_for(lambda: all(_stats(fleet, n).get("model_version", 0) >= 2 for n in names),
-                 START_S, "every actor past the first version", fleet)
+        # Every actor strictly past the replayed version first: an actor still at it or below
+        # (a lagging one on a loaded machine) would rightly take the replay as newer.
+        replayed = decode_model_update(latest, "test").version
+        wait_for(lambda: all(_stats(fleet, n).get("model_version", 0) > replayed
+                             for n in names),
+                 START_S, f"every actor past the replayed v{replayed}", fleet)
         fleet.procs[LEARNER].send_signal(signal.SIGSTOP)
         session.put(keys.MODEL_UPDATE, rogue)
         wait_for(lambda: all(_stats(fleet, n)["refused"].get("unsigned", 0) >= 1

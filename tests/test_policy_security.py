@@ -215,7 +215,7 @@ def test_frames_stamped_far_from_the_clock_are_stale(signed_model, keys, offset_
 def test_one_set_of_ranges_stamped_2_to_the_31_does_not_silence_later_frames(signed_model, keys):
     from rosgraph import listener, nodes
     from sensor_msgs.msg import Range
-    from waiting import resend_until
+    from waiting import resend_until, wait_for
 
     from navhd.layout import default_layout
     from navhd.ros import interface as ri
@@ -238,9 +238,13 @@ def test_one_set_of_ranges_stamped_2_to_the_31_does_not_silence_later_frames(sig
                 pub.publish(Range(header=_header(stamp, f), range=2.0, min_range=0.15,
                                   max_range=6.45))
 
-        # 60 s: this includes policy_node's start (torch), slow on a loaded machine
+        # Phases, each its own wait: policy_node's start (torch: slow on a loaded machine),
+        # then every sensor topic matched, then the poisoned set reported.
+        wait_for(lambda: "model navhd v1" in procs[0].output, 120, "policy_node up", procs)
+        wait_for(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 60,
+                 "policy_node subscribed to every range topic", procs)
         resend_until(lambda: send_set(2**31 - 1), lambda: "from this node's clock" in
-                     procs[0].output, 60, "the poisoned set reported", procs)
+                     procs[0].output, 30, "the poisoned set reported", procs)
         resend_until(send_set, lambda: any(a.reason == Action.REASON_GREEDY
                                            for a in lst.messages("action")),
                      30, "a genuine frame answered after the poisoned set", procs)

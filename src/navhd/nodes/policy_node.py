@@ -230,9 +230,14 @@ class PolicyNode(Node):
         return False
 
     def _report_bad_stamp(self, t: float) -> None:
-        self.publish(self.get_clock().now().to_msg(), Action.STOP, NAN_SCORES, Reason.STALE,
-                     f"frame stamped {t - self._clock_s():+.3f} s from this node's clock "
-                     f"(tolerance {self.stamp_tolerance} s; {self.bad_stamps} such frames)")
+        detail = (f"frame stamped {t - self._clock_s():+.3f} s from this node's clock "
+                  f"(tolerance {self.stamp_tolerance} s; {self.bad_stamps} such frames)")
+        if not self.publish(self.get_clock().now().to_msg(), Action.STOP, NAN_SCORES,
+                            Reason.STALE, detail):
+            # Already stopped (e.g. no frame yet): the fail-safe line is not repeated, but a
+            # far-stamped frame is news of its own (a clock fault, or someone poisoning the
+            # sync); said at most every 5 s.
+            self.get_logger().warning(f"stale input: {detail}", throttle_duration_sec=5.0)
 
     def on_layout(self, msg: SensorLayout) -> None:
         self._guarded("sensor_layout", self._on_layout, msg)
@@ -335,7 +340,8 @@ class PolicyNode(Node):
                          f"{since} (timeout {self.stale.timeout} s)")
 
     def publish(self, stamp, action: int, scores, reason: Reason, detail: str = "",
-                version: int | None = None) -> None:
+                version: int | None = None) -> bool:
+        """Publish one decision; True when it changed the fail-safe state (and was logged)."""
         with self._publish_lock:
             line = self.trouble.report(reason, detail)
             if line and reason.is_failsafe:
@@ -352,6 +358,7 @@ class PolicyNode(Node):
             msg.header.stamp = stamp
             self.action_pub.publish(msg)
             self.cmd_pub.publish(self.twists[action])
+            return line is not None
 
 
 def same_sensors(a: Layout, b: Layout, tol: float = 1e-4) -> bool:
