@@ -34,3 +34,30 @@ os.environ["ROS_DOMAIN_ID"] = domain_of_this_worker()
 # fresh-clone run; not reproduced in a plain process). Test processes opt out of triton: with
 # None in sys.modules its import raises ImportError, which torch reads as "no triton".
 sys.modules.setdefault("triton", None)
+
+# pytest-xdist (`--dist loadfile`, scripts/test.sh) hands whole files to the workers in collection
+# order, so a slow file collected last runs alone while the other worker idles. These files took
+# 20-100 s each in the 2026-12-16 fresh-clone runs (`--durations`); they are collected first, the
+# rest in their usual order. An order only: every test still runs, alone or in any -k selection.
+FIRST = (
+    "tests/test_policy_security.py",
+    "tests/test_closed_loop.py",
+    "bringup/test/test_experiment_resume.py",
+    "bringup/test/test_experiment_smoke.py",
+    "tests/test_fleet_processes.py",
+    "tests/test_shipped_scenarios.py",
+    "tests/test_bridge_qemu.py",
+    "tests/test_bag_imitation.py",
+    "src/test/test_dqn.py",
+    "tests/test_learner_spins.py",
+)
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    root = str(config.rootpath)
+
+    def rank(item) -> int:
+        path = str(item.path).removeprefix(root).lstrip("/")
+        return FIRST.index(path) if path in FIRST else len(FIRST)
+
+    items.sort(key=rank)  # stable: within a file and among the rest, the collected order

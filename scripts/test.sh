@@ -3,15 +3,17 @@
 # host tests through ctest.
 # Runs every step even when one fails, and exits non-zero if any did.
 # NAVHD_TEST_WORKERS=N runs pytest on N processes (pytest-xdist, --dist loadfile: a file's tests
-# on one worker; each worker has its own ROS domain, conftest.py). The default is 0, one process:
-# measured from a fresh clone on this 2-core machine (2026-12-16), 2 workers took 18 min 41 s for
-# 713 tests with 5 failures, timing tests starved when both workers started node processes at
-# once; the last landed CI runs passed in one process.
+# on one worker; each worker has its own ROS domain, conftest.py); 0 runs one process. The default
+# is 2 where there are 2 cores or more, else 0. Measured from fresh clones on this 2-core machine
+# (2026-12-16): one process 13 min of pytest, 2 workers 8 min. Two workers were tried once before
+# and starved timing tests while both started node processes; those tests now wait on their
+# conditions (node up, topics matched) rather than on one deadline from the start.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 status=0
 bash scripts/lint.sh || status=1
-workers="${NAVHD_TEST_WORKERS:-0}"
+cores=$(nproc 2>/dev/null || echo 1)
+workers="${NAVHD_TEST_WORKERS:-$(( cores >= 2 ? 2 : 0 ))}"
 parallel=()
 if [[ "$workers" != 0 ]]; then
   parallel=(-n "$workers" --dist loadfile)
