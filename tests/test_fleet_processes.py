@@ -38,6 +38,23 @@ def wait_for(cond, timeout: float, what: str, fleet: Fleet):
         time.sleep(0.2)
 
 
+def put_until(session, payload: bytes, cond, timeout: float, what: str, fleet: Fleet):
+    """Put a model update every second until `cond` holds. A put is best effort: while the
+    learner is stopped the actors' transitions fill the router's queues, and a put that meets a
+    full queue is dropped (the overflow test counts those), so one put may never arrive."""
+    deadline = time.monotonic() + timeout
+    while True:
+        session.put(keys.MODEL_UPDATE, payload)
+        try:
+            return wait_for(cond, min(1.0, max(deadline - time.monotonic(), 0.0)), what, fleet)
+        except AssertionError:
+            if fleet.failed():
+                raise
+            if time.monotonic() >= deadline:
+                raise AssertionError(f"timed out after {timeout:g} s putting until {what}") \
+                    from None
+
+
 @pytest.fixture
 def fleet(tmp_path):
     key, pub = generate_keypair(tmp_path / "keys")
@@ -89,12 +106,13 @@ def test_three_actors_feed_one_learner_and_all_take_its_signed_models(fleet):
                              for n in names),
                  START_S, f"every actor past the replayed v{replayed}", fleet)
         fleet.procs[LEARNER].send_signal(signal.SIGSTOP)
-        session.put(keys.MODEL_UPDATE, rogue)
-        wait_for(lambda: all(_stats(fleet, n)["refused"].get("unsigned", 0) >= 1
-                             for n in names), 60, "the unsigned update refused", fleet)
-        session.put(keys.MODEL_UPDATE, latest)  # what was latest once is stale by now
-        wait_for(lambda: all(_stats(fleet, n)["refused"].get("not newer", 0) >= 1
-                             for n in names), 60, "the replay refused", fleet)
+        put_until(session, rogue, lambda: all(_stats(fleet, n)["refused"].get("unsigned", 0)
+                                              >= 1 for n in names),
+                  60, "the unsigned update refused", fleet)
+        # what was latest once is stale by now
+        put_until(session, latest, lambda: all(_stats(fleet, n)["refused"].get("not newer", 0)
+                                               >= 1 for n in names),
+                  60, "the replay refused", fleet)
     finally:
         fleet.procs[LEARNER].send_signal(signal.SIGCONT)
         session.close()
