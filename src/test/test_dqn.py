@@ -63,7 +63,8 @@ def test_replay_buffer_wraps_and_keeps_the_newest() -> None:
     batch = buf.sample(64)
     assert set(batch.actions.tolist()) <= {4, 5, 6, 7, 8}
     assert torch.allclose(batch.obs[:, 0], batch.actions.float() / 10)
-    assert batch._fields == ("obs", "actions", "rewards", "next_obs", "dones")
+    assert batch._fields == ("obs", "actions", "rewards", "next_obs", "dones", "steps")
+    assert batch.steps.tolist() == [1.0] * 64  # added without steps: 1-step rows
 
 
 def test_replay_buffer_batch_larger_than_capacity() -> None:

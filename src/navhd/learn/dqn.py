@@ -5,6 +5,10 @@
 `state_dict()`/`load_state_dict()` save and restore everything. `train_loop()` drives it from a
 gymnasium vector env. ReactHD, whose memory is not learned by gradients, sits behind the same
 interface: `update()` calls its closed-form `q_update` with the same Double DQN targets.
+
+With `n_step` > 1 the targets are n-step returns (navhd.learn.nstep). Only `train_loop`, or a
+caller that names each row's env, can feed those: recorded transitions (a bag, a topic) are
+refused, since nothing says which of them continue which.
 """
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ from torch.nn import functional as F
 
 from navhd.learn.data import TransitionArrays
 from navhd.learn.envs import EpisodeStats, VectorStepper
+from navhd.learn.nstep import NStepAccumulator, NStepTransitions
 from navhd.learn.replay import ReplayBuffer
 from navhd.models import Model
 from navhd.models.reacthd import ReactHD
@@ -63,6 +68,10 @@ class DQNConfig:
     fast_navhd: bool = True
     """NavHD only: do the update in closed form with numpy (`navhd_fast`; the same numbers as
     autograd, a fraction of its per-operator overhead)."""
+    n_step: int = 1
+    """Steps per return: y = sum_{i<m} gamma^i r_{t+i} + gamma^m (1 - done) Q'(s_{t+m}, .),
+    m = n_step or fewer where the episode ends first (navhd.learn.nstep). 1 is the paper's
+    target (equation (5))."""
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> DQNConfig:
@@ -94,14 +103,15 @@ def eval_mode(model: nn.Module) -> Iterator[None]:
 
 def double_dqn_targets(
     online: nn.Module, target: nn.Module, rewards: torch.Tensor, next_obs: torch.Tensor,
-    dones: torch.Tensor, gamma: float,
+    dones: torch.Tensor, gamma: float | torch.Tensor,
 ) -> torch.Tensor:
     """Equation (5) with Double DQN's action choice:
         y = r + gamma (1 - done) Q'(s', argmax_a Q(s', a)).
     The online model picks the next action, the target model values it; a terminal transition
-    (done = 1) does not bootstrap.
+    (done = 1) does not bootstrap. For n-step transitions r is the discounted sum of m rewards,
+    s' the state m steps on, and gamma, per sample, gamma^m.
 
-    Shapes: rewards [B], next_obs [B, d], dones [B] -> y [B].
+    Shapes: rewards [B], next_obs [B, d], dones [B], gamma a scalar or [B] -> y [B].
     """
     with torch.no_grad(), eval_mode(online):
         next_actions = online(next_obs).argmax(dim=1, keepdim=True)
@@ -124,6 +134,8 @@ class DQNTrainer:
                              "Q-learning rule; it is an imitation baseline")
         self.model = model
         self.config = config or DQNConfig()
+        if self.config.n_step < 1:
+            raise ValueError(f"n_step must be >= 1, got {self.config.n_step}")
         self.k: int = model.k
         self.obs_dim: int = model.input_dim
         self.target = copy.deepcopy(model).eval()
@@ -141,6 +153,7 @@ class DQNTrainer:
         self._fast = None
         if self.config.fast_navhd and type(model) is NavHD and self.optimizer is not None:
             self._fast = FastNavHDUpdate(model, self.target, self.optimizer)
+        self.nstep: NStepAccumulator | None = None  # per env stream, from new_streams()
         self.episodes = 0
         self.env_steps = 0
         self.updates = 0
@@ -171,12 +184,26 @@ class DQNTrainer:
             greedy = q.argmax(dim=1).numpy()
         return np.where(explore, random_actions, greedy) if eps > 0.0 else greedy
 
-    def observe(self, batch: TransitionArrays | Any, validate: bool = True) -> None:
-        """Append transitions to the replay buffer.
+    def new_streams(self, num_envs: int) -> None:
+        """The envs (re)start, `num_envs` of them (`train_loop` calls it). With n_step > 1, the
+        windows still pending go into the replay as truncated (they bootstrap from their last
+        next_obs: their episodes are cut off here) and new, empty ones begin."""
+        if self.config.n_step == 1:
+            return
+        if self.nstep is not None:
+            self._store(self.nstep.flush())
+        self.nstep = NStepAccumulator(num_envs, self.obs_dim, self.config.n_step,
+                                      self.config.gamma)
+
+    def observe(self, batch: TransitionArrays | Any, validate: bool = True,
+                envs: np.ndarray | None = None) -> None:
+        """Append transitions to the replay buffer (with n_step > 1, through the n-step windows).
 
         Args:
             batch: a TransitionArrays (or anything with its six fields, any batch size).
             validate: check shapes, ranges and NaN/Inf first (the live-env loop skips it).
+            envs: n_step > 1 only: the env each row continues [B], distinct, in
+                [0, num_envs of `new_streams`): one vector step's rows.
         """
         if not isinstance(batch, TransitionArrays):
             batch = TransitionArrays(*(getattr(batch, f) for f in TransitionArrays._fields))
@@ -184,7 +211,20 @@ class DQNTrainer:
             batch = batch.validated(self.obs_dim)
             if len(batch.actions) and int(batch.actions.max()) >= self.k:
                 raise ValueError(f"action {int(batch.actions.max())} out of range (k={self.k})")
-        self.replay.add(batch.obs, batch.actions, batch.rewards, batch.next_obs, batch.terminated)
+        if self.config.n_step == 1:
+            self.replay.add(batch.obs, batch.actions, batch.rewards, batch.next_obs,
+                            batch.terminated)
+            return
+        if envs is None or self.nstep is None:
+            raise ValueError(
+                f"n_step={self.config.n_step} sums each env's rewards in order: observe() needs "
+                "envs= (the env of each row) after new_streams(). Recorded transitions (a bag, "
+                "a topic) do not say which ones follow which: learn from them with n_step=1")
+        self._store(self.nstep.push(envs, *batch))
+
+    def _store(self, finished: NStepTransitions) -> None:
+        self.replay.add(finished.obs, finished.actions, finished.rewards, finished.next_obs,
+                        finished.terminated, finished.steps)
 
     def update(self) -> dict[str, float] | None:
         """One update on a replay batch; None while the buffer holds less than one batch."""
@@ -192,13 +232,15 @@ class DQNTrainer:
         if len(self.replay) < cfg.batch_size:
             return None
         if self._fast is not None:
-            obs, actions, rewards, next_obs, dones = self.replay.sample_numpy(cfg.batch_size)
-            loss, q_mean = self._fast(obs, actions, rewards, next_obs, dones, cfg.gamma,
+            obs, actions, rewards, next_obs, dones, steps = self.replay.sample_numpy(
+                cfg.batch_size)
+            # gamma^m per row; a 1-step row's is float32(gamma), what the scalar would give
+            loss, q_mean = self._fast(obs, actions, rewards, next_obs, dones, cfg.gamma ** steps,
                                       cfg.huber_delta, cfg.max_grad_norm)
             return self._after_update(loss, q_mean)
         batch = self.replay.sample(cfg.batch_size)
         targets = double_dqn_targets(self.model, self.target, batch.rewards, batch.next_obs,
-                                     batch.dones, cfg.gamma)
+                                     batch.dones, cfg.gamma ** batch.steps)
         model = self.model
         if isinstance(model, ReactHD):  # gradient-free: a closed-form update of its memory
             loss = model.q_update(batch.obs, batch.actions, targets)
@@ -221,13 +263,18 @@ class DQNTrainer:
         return {"loss": loss, "q_mean": q_mean}
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to continue exactly: target, optimizer, replay, counters, RNGs.
-        (The online model's parameters go into the checkpoint's state_dict.)"""
+        """Everything needed to continue exactly: target, optimizer, replay, pending n-step
+        windows, counters, RNGs. (The online model's parameters go into the checkpoint's
+        state_dict.)"""
         return {
             "config": self.config.to_dict(),
             "target": self.target.state_dict(),
             "optimizer": self.optimizer.state_dict() if self.optimizer else None,
             "replay": self.replay.state_dict(),
+            # as tensors: checkpoints are read back with torch.load(weights_only=True)
+            "nstep": None if self.nstep is None else {
+                k: torch.from_numpy(v) if isinstance(v, np.ndarray) else v
+                for k, v in self.nstep.state_dict().items()},
             "rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
             "episodes": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
@@ -238,6 +285,16 @@ class DQNTrainer:
         if self.optimizer is not None and state["optimizer"] is not None:
             self.optimizer.load_state_dict(state["optimizer"])
         self.replay.load_state_dict(state["replay"])
+        self.nstep = None
+        windows = state.get("nstep")  # absent before n-step returns: nothing pending
+        if windows is not None:
+            if windows["n"] != self.config.n_step:
+                raise ValueError(f"the state's n-step windows are n={windows['n']}, the "
+                                 f"trainer's n_step is {self.config.n_step}")
+            self.nstep = NStepAccumulator(windows["num_envs"], self.obs_dim, windows["n"],
+                                          windows["gamma"])
+            self.nstep.load_state_dict(
+                {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in windows.items()})
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
         self.episodes, self.env_steps, self.updates = (
@@ -268,6 +325,8 @@ def train_loop(
     """
     cfg = trainer.config
     stepper = VectorStepper(env, seed=seed, history=getattr(trainer.model, "history", 1))
+    trainer.new_streams(stepper.num_envs)
+    all_envs = np.arange(stepper.num_envs)
     next_eval = (trainer.episodes // eval_every + 1) * eval_every if eval_every else None
     vector_steps = 0
     t_end = time.perf_counter() + time_budget_s
@@ -275,7 +334,8 @@ def train_loop(
     while (trainer.episodes < episodes and trainer.env_steps < step_limit
            and time.perf_counter() < t_end):
         result = stepper.step(trainer.act(stepper.obs))
-        trainer.observe(result.transitions, validate=False)
+        envs = all_envs if result.valid.all() else np.flatnonzero(result.valid)
+        trainer.observe(result.transitions, validate=False, envs=envs)
         trainer.env_steps += len(result.transitions.actions)  # the valid rows
         vector_steps += 1
         for stats in result.finished:

@@ -204,10 +204,13 @@ class FastNavHDUpdate:
     # ------------------------------------------------------------------ the update
     def loss_and_gradient(
         self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-        dones: np.ndarray, gamma: float, delta: float,
+        dones: np.ndarray, gamma: float | np.ndarray, delta: float,
     ) -> tuple[float, float]:
         """The Huber loss of equation (6) on Double DQN targets and its gradient, unclipped, in
-        `gradients()`; returns (loss, mean Q of the taken actions). Changes no parameter."""
+        `gradients()`; returns (loss, mean Q of the taken actions). Changes no parameter.
+
+        `gamma` discounts the bootstrap: one scalar, or one per sample [B] (gamma^m of n-step
+        transitions, navhd.learn.nstep)."""
         B, b, C = self._online_arrays()
         n_batch, d = len(actions), self.d
         w = self._work.get(n_batch)
@@ -269,7 +272,7 @@ class FastNavHDUpdate:
 
     def __call__(
         self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-        dones: np.ndarray, gamma: float, delta: float, max_grad_norm: float,
+        dones: np.ndarray, gamma: float | np.ndarray, delta: float, max_grad_norm: float,
     ) -> tuple[float, float]:
         """Update the model in place; returns (Huber loss, mean Q of the taken actions)."""
         result = self.loss_and_gradient(obs, actions, rewards, next_obs, dones, gamma, delta)

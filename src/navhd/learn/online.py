@@ -5,6 +5,9 @@ one at a time, a rosbag2 replay in thousands), `step()` runs the updates they pa
 `publish_every` updates a new model version is due: checkpointed atomically to `out/model.pt`
 (with the trainer's replay, optimizer and RNG state) and handed out as checkpoint bytes. A learner
 killed at any point restarts from that file with the same version counter.
+
+It learns 1-step targets only (`n_step` = 1): transitions from a topic or a bag do not say
+which of them follow which in one episode, and an n-step return needs exactly that.
 """
 
 from __future__ import annotations
@@ -53,6 +56,10 @@ class OnlineLearner:
         online: OnlineConfig | None = None,
         seed: int = 0,
     ) -> None:
+        if dqn is not None and dqn.n_step != 1:
+            raise ValueError(f"OnlineLearner learns 1-step targets only, got n_step={dqn.n_step}"
+                             ": topic and bag transitions carry no episode order to sum "
+                             "n-step returns over")
         self.out = Path(out)
         self.path = self.out / "model.pt"
         self.online = online or OnlineConfig()

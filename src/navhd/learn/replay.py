@@ -14,7 +14,9 @@ class ReplayBatch(NamedTuple):
 
     Shapes:
         obs [B, d] float32; actions [B] int64; rewards [B] float32; next_obs [B, d] float32;
-        dones [B] float32 (1.0 where terminated: no bootstrap; time-limit truncation is 0.0).
+        dones [B] float32 (1.0 where terminated: no bootstrap; time-limit truncation is 0.0);
+        steps [B] float32: m, the env steps whose rewards `rewards` sums (1 for a 1-step
+        transition, up to n for an n-step one, navhd.learn.nstep); the bootstrap is gamma^m.
     """
 
     obs: torch.Tensor
@@ -22,6 +24,7 @@ class ReplayBatch(NamedTuple):
     rewards: torch.Tensor
     next_obs: torch.Tensor
     dones: torch.Tensor
+    steps: torch.Tensor
 
 
 class UniformIndexSampler:
@@ -74,11 +77,13 @@ class ReplayBuffer:
         if capacity < 1:
             raise ValueError(f"replay capacity must be >= 1, got {capacity}")
         self.capacity, self.obs_dim = capacity, obs_dim
-        # one row per transition, [obs | next_obs | reward | done], so a sample is one gather
-        self._rows = torch.zeros(capacity, 2 * obs_dim + 2)
+        # one row per transition, [obs | next_obs | reward | done | steps], so a sample is one
+        # gather
+        self._rows = torch.zeros(capacity, 2 * obs_dim + 3)
         d = obs_dim
         self.obs, self.next_obs = self._rows[:, :d], self._rows[:, d:2 * d]
         self.rewards, self.dones = self._rows[:, 2 * d], self._rows[:, 2 * d + 1]
+        self.steps = self._rows[:, 2 * d + 2]
         self.actions = torch.zeros(capacity, dtype=torch.int64)
         self._rows_np, self._actions_np = self._rows.numpy(), self.actions.numpy()  # shared
         self.pos = 0  # next slot to write
@@ -90,21 +95,22 @@ class ReplayBuffer:
 
     def add(
         self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-        terminated: np.ndarray,
+        terminated: np.ndarray, steps: np.ndarray | int = 1,
     ) -> None:
         """Append a batch of B transitions (B may exceed what is left before the end: it wraps).
 
-        Shapes: obs [B, d], actions [B], rewards [B], next_obs [B, d], terminated [B]
-        (numpy arrays or anything np.asarray takes).
+        Shapes: obs [B, d], actions [B], rewards [B], next_obs [B, d], terminated [B],
+        steps [B] or one for all (numpy arrays or anything np.asarray takes).
         """
         obs, next_obs = np.asarray(obs), np.asarray(next_obs)
         actions, rewards, terminated = (np.asarray(x) for x in (actions, rewards, terminated))
         n = len(actions)
         if n == 0:
             return
+        steps = np.broadcast_to(np.asarray(steps), (n,))
         if n > self.capacity:  # only the newest `capacity` survive anyway
-            obs, actions, rewards, next_obs, terminated = (
-                x[-self.capacity:] for x in (obs, actions, rewards, next_obs, terminated))
+            obs, actions, rewards, next_obs, terminated, steps = (
+                x[-self.capacity:] for x in (obs, actions, rewards, next_obs, terminated, steps))
             n = self.capacity
         d, rows, acts = self.obs_dim, self._rows_np, self._actions_np
         first = min(n, self.capacity - self.pos)  # the part before the end, then the wrap
@@ -116,6 +122,7 @@ class ReplayBuffer:
             rows[dst, d:2 * d] = next_obs[src]
             rows[dst, 2 * d] = rewards[src]
             rows[dst, 2 * d + 1] = terminated[src]
+            rows[dst, 2 * d + 2] = steps[src]
             acts[dst] = actions[src]
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
@@ -127,16 +134,17 @@ class ReplayBuffer:
         idx = torch.from_numpy(self.sampler.indices(self.size, batch_size))
         rows, d = self._rows[idx], self.obs_dim
         return ReplayBatch(rows[:, :d], self.actions[idx], rows[:, 2 * d], rows[:, d:2 * d],
-                           rows[:, 2 * d + 1])
+                           rows[:, 2 * d + 1], rows[:, 2 * d + 2])
 
     def sample_numpy(self, batch_size: int) -> tuple[np.ndarray, ...]:
-        """`sample` as numpy arrays (obs, actions, rewards, next_obs, dones), same RNG stream."""
+        """`sample` as numpy arrays (obs, actions, rewards, next_obs, dones, steps), same RNG
+        stream."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = self.sampler.indices(self.size, batch_size)
         rows, d = self._rows_np[idx], self.obs_dim
         return (rows[:, :d], self._actions_np[idx], rows[:, 2 * d], rows[:, d:2 * d],
-                rows[:, 2 * d + 1])
+                rows[:, 2 * d + 1], rows[:, 2 * d + 2])
 
     def state_dict(self) -> dict[str, Any]:
         n = self.size
@@ -144,7 +152,8 @@ class ReplayBuffer:
             "capacity": self.capacity, "obs_dim": self.obs_dim, "pos": self.pos, "size": n,
             "obs": self.obs[:n].clone(), "next_obs": self.next_obs[:n].clone(),
             "actions": self.actions[:n].clone(), "rewards": self.rewards[:n].clone(),
-            "dones": self.dones[:n].clone(), "sampler": self.sampler.state_dict(),
+            "dones": self.dones[:n].clone(), "steps": self.steps[:n].clone(),
+            "sampler": self.sampler.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -156,6 +165,7 @@ class ReplayBuffer:
         n = state["size"]
         for name in ("obs", "next_obs", "actions", "rewards", "dones"):
             getattr(self, name)[:n] = state[name]
+        self.steps[:n] = state.get("steps", 1.0)  # written before n-step returns: all 1-step
         self.pos, self.size = state["pos"], n
         if "sampler" in state:
             self.sampler.load_state_dict(state["sampler"])
