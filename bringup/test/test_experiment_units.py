@@ -102,3 +102,24 @@ def test_tables_are_sorted_whatever_the_order_runs_ended(tmp_path: Path) -> None
     assert [(r["run"], r["status"]) for r in runs] == [("navhd-s0", "partial"),
                                                        ("navhd-s1", "done")]
     assert runs[1]["command"] == "python -m x" and runs[1]["wall_s"] == "1.5"
+
+
+def test_a_trainer_setting_added_since_counts_at_its_default_only(tmp_path: Path) -> None:
+    """A run trained before DQNConfig gained n_step (its config has no such key) is the same
+    run; one whose config holds another value, or a setting unknown today, is not."""
+    a, _ = units(tmp_path)
+    fake_run(a, 30, [0, 10], finished=False)
+    path = a.dir / "config.yaml"
+    cfg = yaml.safe_load(path.read_text())
+    del cfg["trainer"]["n_step"]
+    path.write_text(yaml.safe_dump(cfg))
+    a.check()  # no conflict: the run is resumable and extendable
+    cfg["trainer"]["n_step"] = 3
+    path.write_text(yaml.safe_dump(cfg))
+    with pytest.raises(RunConflict, match="'n_step': 3"):
+        a.check()
+    del cfg["trainer"]["n_step"]
+    cfg["trainer"]["prefix_weight"] = 0.0  # a setting that no longer exists
+    path.write_text(yaml.safe_dump(cfg))
+    with pytest.raises(RunConflict, match="prefix_weight"):
+        a.check()

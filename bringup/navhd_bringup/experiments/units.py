@@ -162,9 +162,17 @@ class DqnUnit(Unit):
         return yaml.safe_load(path.read_text()) if path.exists() else None
 
     def check(self) -> None:
+        from navhd.learn.dqn import DQNConfig
+
         cfg = self.config()
         if cfg is None:
             return
+        if isinstance(cfg.get("trainer"), dict):
+            # A trainer setting added after the run was trained (n_step, say) is what the run
+            # did at its default: a new setting's default must be the old behaviour, bit for
+            # bit (src/test/test_nstep.py checks it for n_step). Settings unknown today still
+            # differ.
+            cfg = {**cfg, "trainer": {**DQNConfig().to_dict(), **cfg["trainer"]}}
         diff = [f"{k}: {cfg.get(k)!r} there, {v!r} in the spec"
                 for k, v in self.expected_config().items() if cfg.get(k) != v]
         if diff:
