@@ -33,6 +33,7 @@ INT_BOUNDS: dict[str, tuple[int, int]] = {
     "shift": (0, 16),
     "fine_start": (0, MAX_DIMENSIONS),
     "fine_shift": (0, 8),
+    "prefix_dims": (1, MAX_DIMENSIONS),  # NavHD's prefix loss
 }
 # float hyperparameters: inclusive bounds
 FLOAT_BOUNDS: dict[str, tuple[float, float]] = {
@@ -41,6 +42,11 @@ FLOAT_BOUNDS: dict[str, tuple[float, float]] = {
     "negative_slope": (0.0, 1.0),
     "lr": (0.0, 10.0),
     "hd_lr": (0.0, 10.0),
+    # NavHD's early-termination options (0: off)
+    "envelope_tau": (0.0, 1e6),
+    "advantage_tau": (0.0, 1e6),
+    "prefix_ce": (0.0, 1e3),
+    "prefix_temp": (1e-6, 1e3),
 }
 
 
