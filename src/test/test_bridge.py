@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 import zlib
 
 import numpy as np
@@ -240,6 +241,48 @@ def test_silence_drops_the_link_once_then_it_comes_back(pty_link):
     fw.silent = False
     assert link.wait_up(3)
     assert len(rec.of("up")) == 2 and link.stats.connects == 2
+
+
+def test_a_stalled_host_is_not_taken_for_a_silent_firmware(tmp_path):
+    """The link thread held up in a callback for 3x the silence timeout, while the firmware
+    keeps talking: its frames wait in the port, and the link stays up (it dropped here before:
+    the host's own pause counted as the firmware's silence)."""
+    port = PtyPort(tmp_path)
+    fw = FakeFirmware(port)
+    rec = Recorder()
+    held, release = threading.Event(), threading.Event()
+
+    def slow_telemetry(t) -> None:
+        if not held.is_set():
+            held.set()
+            release.wait(10)
+        rec("telemetry")(t)
+
+    events = rec.events()
+    events.on_telemetry = slow_telemetry
+    link = BridgeLink(LinkConfig(port.url, expected_sensors=8, silence_timeout=0.3,
+                                 handshake_timeout=0.5, reconnect_min=0.05, reconnect_max=0.2),
+                      events)
+    link.start()
+    try:
+        assert link.wait_up(3)
+        fw.send_telemetry(uptime_ms=1000)
+        assert held.wait(5), "the telemetry callback was never called"
+        stalled_until = time.monotonic() + 3 * 0.3
+        uptime = 1000
+        while time.monotonic() < stalled_until:  # the firmware talks while the host is stuck
+            uptime += 100
+            fw.send_telemetry(uptime_ms=uptime)
+            release.wait(0.05)  # paces the peer; `release` is set only below
+        release.set()
+        rec.wait(lambda: any(t.uptime_ms == uptime for t in rec.of("telemetry")), 5,
+                 "the telemetry sent during the stall")
+        assert rec.of("down") == [] and link.state is LinkState.UP
+        assert link.stats.link_losses == 0 and link.stats.connects == 1
+    finally:
+        link.close()
+        fw.close()
+        port.unplug()
 
 
 def test_a_vanished_port_is_reported_once_and_reopened_when_it_returns(pty_link):

@@ -43,6 +43,7 @@ from navhd.wire import (
     encode_frame,
 )
 
+STALL_S = 0.25  # s a pass of the link loop may take before the excess counts as a host stall
 # Frames the firmware sends (ModelChunks only as the read-back of its model after an
 # AdaptCommand READ); anything else from it is counted and dropped.
 FIRMWARE_FRAMES = (Hello.TYPE_ID, RangeArray.TYPE_ID, Action.TYPE_ID, Telemetry.TYPE_ID,
@@ -303,11 +304,23 @@ class BridgeLink:
         self._set_state(LinkState.HANDSHAKE)
         decoder = FrameDecoder()
         was_up = False
-        opened = last_rx = time.monotonic()
+        opened = last_rx = previous = time.monotonic()
         last_hello = -float("inf")
         try:
             while not self._stop.is_set():
                 now = time.monotonic()
+                # The deadlines below count the time this thread listened, not the time the host
+                # stalled it (a starved process, a slow callback on this thread): one pass of
+                # this loop takes at most read_timeout plus the frames' handling, and what a
+                # longer pass took beyond STALL_S is credited back. Without this a stalled host
+                # took its own pause for the firmware's silence and dropped a link whose frames
+                # sat unread in the port (seen under a CPU hog: 2.5 s of "silence" right after
+                # an upload, then handshakes timing out with the firmware's Hello unread).
+                stalled = now - previous - self.config.read_timeout
+                if stalled > STALL_S:
+                    opened += stalled
+                    last_rx += stalled
+                previous = now
                 if self._broken is not None:
                     return was_up, self._broken
                 if self.state is LinkState.HANDSHAKE:
