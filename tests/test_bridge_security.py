@@ -123,8 +123,13 @@ def board(image: Path, **params) -> Iterator[Board]:
     from rosgraph import listener, nodes
 
     qemu = Qemu(image).start()
+    # Link deadlines wider than the defaults (2.5 s silence, 2 s handshake): these tests are
+    # about which model updates reach the firmware, not about link timing (test_bridge.py and
+    # test_bridge_qemu.py test that). Under a CPU hog beside two test workers QEMU's guest went
+    # quiet for 2.5 s at times (its Telemetry is 1 Hz), the link flapped, and transfers were
+    # cut (three runs of 2026-12-16).
     bridge = {"port": qemu.url, "mode": "host_driven", "num_sensors": 8, "reconnect_max": 0.5,
-              **params}
+              "silence_timeout": 6.0, "handshake_timeout": 4.0, **params}
     try:
         with nodes(("navhd", "bridge_node", bridge)) as procs, listener() as lst:
             b = Board(qemu, procs[0], lst)

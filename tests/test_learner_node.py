@@ -54,7 +54,11 @@ def test_live_transitions_become_a_model_the_policy_runs(untrained_checkpoint, t
             assert "hot-swapped to model v2" in procs[1].output
             transitions = lst.messages(ri.TRANSITION)
             assert len(transitions) >= 64
-            assert {t.action for t in transitions} >= {1, 2, 3}  # epsilon explores
+            # epsilon explores: every moving action shows up in the transitions. Waited for,
+            # not read at this moment: on a loaded machine many early transitions are the
+            # fail-safe's STOPs, so the first few dozen can miss one action.
+            lst.wait_for(lambda: {t.action for t in lst.messages(ri.TRANSITION)} >= {1, 2, 3},
+                         60, "transitions of actions 1, 2 and 3", procs)
             # the learner's checkpoint is on disk, atomically written, with its version
             ckpt = load_checkpoint(out / "model.pt")
             assert ckpt.extra["model_version"] >= 2 and ckpt.trainer_state["updates"] >= 20
