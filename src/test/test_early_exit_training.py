@@ -10,7 +10,7 @@ from navhd.checkpoint import checkpoint_from_bytes, checkpoint_to_bytes
 from navhd.layout import default_layout
 from navhd.learn.dqn import DQNConfig, DQNTrainer
 from navhd.models import build
-from navhd.models.navhd import NavHD, NavHDShaped
+from navhd.models.navhd import NavHD
 
 torch.set_num_threads(1)
 
@@ -25,7 +25,7 @@ def _pair(**options: float) -> tuple[NavHD, NavHD]:
 def test_the_default_model_is_the_plain_one() -> None:
     plain, off = _pair(envelope_tau=0.0, prefix_ce=0.0)
     for model in (plain, off):
-        assert type(model) is NavHD
+        assert type(model) is NavHD and not model.shaped
         assert model.hyper == {"n": 64, "d": 8, "k": 4, "sigma": 1.0}
         assert list(model.state_dict()) == ["B", "b", "C"] and not list(model.buffers())
     for key, value in plain.state_dict().items():  # the same draws from the same seed
@@ -40,14 +40,14 @@ def test_the_default_model_is_the_plain_one() -> None:
 
 def test_a_shaped_model_trains_by_autograd_and_round_trips() -> None:
     _, shaped = _pair(envelope_tau=16.0, prefix_ce=0.5, prefix_dims=16)
-    assert type(shaped) is NavHDShaped
+    assert type(shaped) is NavHD and shaped.shaped
     assert DQNTrainer(shaped, DQNConfig(), seed=0)._fast is None
     assert list(shaped.state_dict()) == ["B", "b", "C"]  # the envelope is fixed, not saved
     data = checkpoint_to_bytes(model_name="navhd", hyper=shaped.hyper, layout=default_layout(),
                                model=shaped)
     back = checkpoint_from_bytes(data, expect_d=8).build_model().eval()
     s = torch.rand(5, 8)
-    assert type(back) is NavHDShaped
+    assert type(back) is NavHD and back.shaped
     assert torch.equal(back(s), shaped.eval()(s))
 
 
@@ -66,7 +66,7 @@ def test_the_envelope_fades_the_dimensions() -> None:
     torch.testing.assert_close(model.C.grad[2], (h * w).sum(dim=0).detach())
     assert torch.all(model.C.grad[[0, 1, 3]] == 0)
     folded = model.folded()
-    assert type(folded) is NavHD
+    assert type(folded) is NavHD and not folded.shaped
     torch.testing.assert_close(folded(s), model(s))
 
 

@@ -151,7 +151,8 @@ class DQNTrainer:
         from navhd.models.navhd import NavHD
 
         self._fast = None
-        if self.config.fast_navhd and type(model) is NavHD and self.optimizer is not None:
+        if (self.config.fast_navhd and type(model) is NavHD and not model.shaped
+                and self.optimizer is not None):
             self._fast = FastNavHDUpdate(model, self.target, self.optimizer)
         self.nstep: NStepAccumulator | None = None  # per env stream, from new_streams()
         self.episodes = 0

@@ -35,9 +35,8 @@ class NavHD(Model):
       m = prefix_dims, 2 prefix_dims, ... < n of the cross-entropy between the scores known
       after m dimensions (`prefix_scores`) divided by prefix_temp and the full model's argmax
       (held fixed), added to whatever loss the scores reach (`AddAuxiliaryLoss`).
-    A NavHD with either on becomes a `NavHDShaped`: the closed-form update of `navhd_fast`,
-    which DQN takes for `type(model) is NavHD` only, knows the plain loss only; autograd trains
-    the shaped model.
+    A NavHD with either on is `shaped`: the closed-form update of `navhd_fast` knows the plain
+    loss only, so DQN leaves a shaped model to autograd.
 
     Args:
         n: hypervector length.
@@ -92,8 +91,6 @@ class NavHD(Model):
             while m < n:
                 self.prefixes.append(m)
                 m *= 2
-        if type(self) is NavHD and (envelope is not None or self.prefixes):
-            self.__class__ = NavHDShaped
 
     @property
     def input_dim(self) -> int:
@@ -105,8 +102,13 @@ class NavHD(Model):
         x2 = torch.addmm(self.b, s, self.B.T, alpha=2.0)
         return 0.5 * (torch.sin(x2) - torch.sin(self.b))
 
+    @property
+    def shaped(self) -> bool:
+        """An early-termination option is on: the scores are not plain h . C."""
+        return self.envelope is not None or bool(self.prefixes)
+
     def forward(self, s: torch.Tensor) -> torch.Tensor:
-        if self.envelope is None and not self.prefixes:
+        if not self.shaped:
             return self.encode(s) @ self.C.T
         h = self.encode(s)
         scores = h @ self.action_memory().T
@@ -150,10 +152,6 @@ class NavHD(Model):
             plain.C.copy_(self.action_memory())
         plain.name = "navhd"
         return plain
-
-
-class NavHDShaped(NavHD):
-    """A NavHD with the envelope or the prefix loss on (see `NavHD`); built by `NavHD(...)`."""
 
 
 class AddAuxiliaryLoss(torch.autograd.Function):
