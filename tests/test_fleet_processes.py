@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 import pytest
+import waiting
 from navhd_bringup.fleet.launch import LEARNER, Fleet, FleetPlan, free_port
 
 from navhd.fleet import keys
@@ -24,35 +25,33 @@ pytestmark = pytest.mark.slow
 START_S = 240.0  # cold starts import torch: a minute each on a busy 2-core machine
 
 
+class Watched:
+    """The fleet as tests/helpers/waiting sees a process: alive while none of its processes
+    has failed, its output the failures."""
+
+    name = "fleet"
+
+    def __init__(self, fleet: Fleet) -> None:
+        self.fleet = fleet
+
+    def alive(self) -> bool:
+        return not self.fleet.failed()
+
+    @property
+    def output(self) -> str:
+        return f"exited: {self.fleet.failed()}"
+
+
 def wait_for(cond, timeout: float, what: str, fleet: Fleet):
-    deadline = time.monotonic() + timeout
-    while True:
-        value = cond()
-        if value:
-            return value
-        failed = fleet.failed()
-        if failed:
-            raise AssertionError(f"{failed} exited while waiting for {what}")
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-        time.sleep(0.2)
+    return waiting.wait_for(cond, timeout, what, [Watched(fleet)], poll=0.2)
 
 
 def put_until(session, payload: bytes, cond, timeout: float, what: str, fleet: Fleet):
     """Put a model update every second until `cond` holds. A put is best effort: while the
     learner is stopped the actors' transitions fill the router's queues, and a put that meets a
     full queue is dropped (the overflow test counts those), so one put may never arrive."""
-    deadline = time.monotonic() + timeout
-    while True:
-        session.put(keys.MODEL_UPDATE, payload)
-        try:
-            return wait_for(cond, min(1.0, max(deadline - time.monotonic(), 0.0)), what, fleet)
-        except AssertionError:
-            if fleet.failed():
-                raise
-            if time.monotonic() >= deadline:
-                raise AssertionError(f"timed out after {timeout:g} s putting until {what}") \
-                    from None
+    return waiting.resend_until(lambda: session.put(keys.MODEL_UPDATE, payload), cond, timeout,
+                                what, [Watched(fleet)], period=1.0, poll=0.2)
 
 
 @pytest.fixture
