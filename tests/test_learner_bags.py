@@ -146,6 +146,11 @@ def model_updates_from(params: dict, timeout: float):
         lst.subscribe(ModelUpdate, ri.MODEL_UPDATE, ri.LATCHED_QOS)
         with nodes(("navhd", "learner_node", params)) as procs:
             lst.wait_for(lambda: lst.messages(ri.MODEL_UPDATE), timeout, "a ModelUpdate", procs)
+            # The node logs a version after publishing it, and its log reaches our pipe later
+            # than the message reaches the listener: wait for the line too before reading it.
+            lst.wait_for(
+                lambda: "published model v" in procs[0].output, 10, "the publish log line", procs
+            )
             return lst.messages(ri.MODEL_UPDATE), procs[0].output
 
 

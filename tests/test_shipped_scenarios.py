@@ -311,7 +311,9 @@ def test_sim_policy_learner(in_repo, tmp_path):
                    lambda: s.logged("policy_node", f"hot-swapped to model v{version}"), 20)
         s.wait_for(f"actions of model v{version}", lambda: any(
             a.model_version == version for a in policy_answers(lst)), 20)
-        assert s.logged("learner_node", f"published model v{version}")
+        # its log line follows the publish, and reaches us later than the message does
+        s.wait_for(f"learner_node logging v{version}",
+                   lambda: s.logged("learner_node", f"published model v{version}"), 10)
         assert (tmp_path / "online" / "model.pt").is_file()
     explored = policy_answers(lst, Action.REASON_EXPLORE)  # epsilon 0.1
     assert 0 < len(explored) < 0.5 * len(policy_answers(lst))
