@@ -22,7 +22,7 @@ target_include_directories(navhd_app PUBLIC test)
 
 find_library(CMOCKA_LIB cmocka REQUIRED)
 enable_testing()
-foreach(t test_codec test_infer test_app test_baselines test_adapt)
+foreach(t test_codec test_infer test_app test_baselines test_adapt test_early_exit)
     add_executable(${t} test/${t}.c)
     target_link_libraries(${t} PRIVATE navhd_app ${CMOCKA_LIB} m)
     target_include_directories(${t} PRIVATE test)

@@ -141,6 +141,9 @@ navhd_status_t navhd_adapt_start(navhd_adapt_t *ad, navhd_model_t *model,
         memcpy(ad->k_q, model->k_q, rows * sizeof ad->k_q[0]);
         model->c_q = ad->c_q;
         model->k_q = ad->k_q;
+        /* the early-exit tables were fitted to the flashed C: an adapted C runs the full path */
+        ad->base_ee = model->ee_count;
+        model->ee_count = 0;
         ad->active = 1;
     }
     recount_l1(ad, model);
@@ -159,6 +162,7 @@ void navhd_adapt_rollback(navhd_adapt_t *ad, navhd_model_t *model)
     if (ad->active) {
         model->c_q = ad->base_c;
         model->k_q = ad->base_k;
+        model->ee_count = ad->base_ee;
     }
     navhd_adapt_forget(ad);
 }
@@ -243,6 +247,7 @@ navhd_status_t navhd_adapt_snapshot(const navhd_model_t *model, const uint8_t *b
         return NAVHD_ERR_NO_SPACE;
     const size_t c_off = len - 4u - k_bytes - c_bytes;
     memcpy(out, blob, c_off);
+    out[4] = NAVHD_BLOB_FORMAT; /* a format 3 blob's early exit was fitted to the flashed C */
     memcpy(out + c_off, model->c_q, c_bytes);
     memcpy(out + c_off + c_bytes, model->k_q, k_bytes);
     uint32_t crc = navhd_crc32_update(0, out, len - 4u);

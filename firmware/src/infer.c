@@ -2,7 +2,9 @@
 #include "navhd/model.h"
 
 
-static navhd_status_t argmax(const int32_t *scores, uint16_t k, uint8_t *action)
+/* always_inline: out of line (two callers at -Os) it cost the full path 4 instructions */
+__attribute__((always_inline)) static inline navhd_status_t argmax(const int32_t *scores,
+                                                                   uint16_t k, uint8_t *action)
 {
     uint8_t best = 0;
     for (uint16_t a = 1; a < k; ++a) {
@@ -27,15 +29,69 @@ static int32_t implied_score(int32_t *scores, uint16_t rows, const int32_t *k_q)
 }
 #endif
 
+/* The partial scores a stop answers: (acc_a << sc) - K_a and minus their sum. */
+static void early_scores(const navhd_model_t *m, const uint32_t *acc, unsigned sc,
+                         int32_t *scores)
+{
+    const uint16_t rows = (uint16_t)(m->k - 1u);
+    uint32_t sum = 0;
+    for (uint16_t a = 0; a < rows; ++a) {
+        scores[a] = (int32_t)((acc[a] << sc) - (uint32_t)m->k_q[a]);
+        sum += (uint32_t)scores[a];
+    }
+    scores[rows] = (int32_t)(0u - sum);
+}
+
 #if NAVHD_WITH_PORTABLE
+/* Early exit (model.h, format 3). acc [k]: the stored rows' accumulators and the implied last
+ * one. 1 when the checkpoint's table `rec` (o[k], T[k][k]) stops: the leader L = argmax of
+ * u = acc - o (first on ties) beats every b, itself included (T[L][L] = INT32_MIN), by more
+ * than T[L][b]. Unsigned differences: the exporter keeps them within int32. */
+static int early_stop(const uint32_t *acc, uint16_t k, const int32_t *rec, uint8_t *leader)
+{
+    uint32_t u[NAVHD_MAX_K];
+    uint16_t best = 0;
+    for (uint16_t a = 0; a < k; ++a) {
+        u[a] = acc[a] - (uint32_t)rec[a];
+        if ((int32_t)u[a] > (int32_t)u[best]) best = a;
+    }
+    const int32_t *t = rec + k + (uint32_t)best * k;
+    for (uint16_t b = 0; b < k; ++b) {
+        if ((int32_t)(u[best] - u[b]) <= t[b]) return 0;
+    }
+    *leader = (uint8_t)best;
+    return 1;
+}
+
+/* The implied last accumulator: minus the sum of the stored rows' (C is centred). */
+static uint32_t implied_acc(const uint32_t *acc, uint16_t rows)
+{
+    uint32_t sum = 0;
+    for (uint16_t a = 0; a < rows; ++a) sum += acc[a];
+    return 0u - sum;
+}
+
 navhd_status_t navhd_infer_portable(const navhd_model_t *m, const int16_t *s_q15,
-                                    int32_t *scores, uint8_t *action)
+                                    int32_t *scores, uint8_t *action, uint16_t *dims)
 {
     const uint16_t n = m->n, d = m->d, k = m->k, rows = (uint16_t)(k - 1u);
     uint32_t sums[NAVHD_MAX_K] = {0}; /* wrapping: only the final scores are known to fit */
+    uint16_t dummy, next = 0; /* the next checkpoint */
+    if (dims == NULL) dims = &dummy;
+    *dims = n;
     for (uint16_t i = 0; i < n; ++i) {
         if (i == m->fine_start) {
             for (uint16_t a = 0; a < rows; ++a) sums[a] <<= m->fine_shift;
+        }
+        if (next < m->ee_count && i == m->ee_dims[next]) {
+            sums[rows] = implied_acc(sums, rows);
+            const int32_t *rec = m->ee_table + (uint32_t)next * (k + (uint32_t)k * k);
+            if (early_stop(sums, k, rec, action)) {
+                early_scores(m, sums, i < m->fine_start ? m->fine_shift : 0u, scores);
+                *dims = i;
+                return NAVHD_OK;
+            }
+            ++next;
         }
         /* uint32 on purpose: the phase wraps mod 2^32 = one turn, so overflow is the math. */
         uint32_t acc = 0;
@@ -70,6 +126,8 @@ void navhd_m4_encode(const uint32_t *b_rows, const uint16_t *b_phase, uint32_t *
 void navhd_m4_score(const uint32_t *h_pairs, const uint32_t *h_fine, const uint32_t *c_blocks,
                     int32_t scores[4], const uint32_t *h_end, uint32_t fine_shift,
                     const int32_t k_q[3]);
+void navhd_m4_score_part(const uint32_t *h_pairs, const uint32_t *h_end,
+                         const uint32_t *c_blocks, uint32_t acc[3]);
 #else
 /* Not static: reacthd.c runs the same encoder. */
 void navhd_m4_encode(const uint32_t *row, const uint16_t *bp, uint32_t *hp,
@@ -115,15 +173,118 @@ static void navhd_m4_score(const uint32_t *hp, const uint32_t *h_fine, const uin
     for (unsigned a = 0; a < 3u; ++a) scores[a] = (int32_t)acc[a];
     scores[3] = implied_score(scores, 3, k_q);
 }
+
+/* acc[a] += the coarse-style sums over [hp, h_end) (no shift, no K): one stretch of the early
+ * exit path. */
+static void navhd_m4_score_part(const uint32_t *hp, const uint32_t *h_end, const uint32_t *c,
+                                uint32_t acc[3])
+{
+    for (; hp != h_end; hp += 2, c += 3) {
+        for (unsigned a = 0; a < 3u; ++a) {
+            acc[a] = navhd_smlad(navhd_sxtb16(c[a]), hp[0], acc[a]);
+            acc[a] = navhd_smlad(navhd_sxtb16_ror8(c[a]), hp[1], acc[a]);
+        }
+    }
+}
 #endif
 
 /* The SMLAD path into a caller's h buffer; inlined into both callers, so navhd_infer runs the
  * very code it ran before navhd_infer_keep existed. */
+/* noipa: GCC -Os would otherwise split this function in two (an extra call per inference:
+ * 5,270 instructions instead of 5,267). Clang has no such attribute and no such split. */
+#if defined(__GNUC__) && !defined(__clang__)
+#define NAVHD_NO_SPLIT __attribute__((noipa))
+#else
+#define NAVHD_NO_SPLIT
+#endif
+
+/* d and k in one load (they lie side by side, 4-aligned): the shape check costs what it did
+ * before the early-exit test beside it came. */
+static inline uint32_t shape_dk(const navhd_model_t *m)
+{
+    uint32_t dk;
+    __builtin_memcpy(&dk, &m->d, 4);
+    return dk;
+}
+_Static_assert(offsetof(navhd_model_t, k) == offsetof(navhd_model_t, d) + 2u &&
+               offsetof(navhd_model_t, d) % 4u == 0, "d and k side by side");
+#define NAVHD_DK_8_4 (8u | 4u << 16) /* little-endian */
+
+/* early_stop for k = 4, unrolled (the SMLAD path's checkpoint test, ~30 instructions). */
+__attribute__((always_inline)) static inline int early_stop4(const uint32_t *acc,
+                                                             const int32_t *rec,
+                                                             uint8_t *leader)
+{
+    const uint32_t u0 = acc[0] - (uint32_t)rec[0], u1 = acc[1] - (uint32_t)rec[1],
+                   u2 = acc[2] - (uint32_t)rec[2], u3 = acc[3] - (uint32_t)rec[3];
+    uint32_t ub = u0, best = 0;
+    if ((int32_t)u1 > (int32_t)ub) ub = u1, best = 1;
+    if ((int32_t)u2 > (int32_t)ub) ub = u2, best = 2;
+    if ((int32_t)u3 > (int32_t)ub) ub = u3, best = 3;
+    const int32_t *t = rec + 4u + 4u * best;
+    if ((int32_t)(ub - u0) <= t[0] || (int32_t)(ub - u1) <= t[1] ||
+        (int32_t)(ub - u2) <= t[2] || (int32_t)(ub - u3) <= t[3])
+        return 0;
+    *leader = (uint8_t)best;
+    return 1;
+}
+
+/* The SMLAD path of an early-exit model: encode and sum one stretch [done, to) at a time (h
+ * reused from its start), the coarse sums shifted at fine_start, a checkpoint's test after its
+ * stretch. */
+NAVHD_NO_SPLIT navhd_status_t navhd_infer_early(const navhd_model_t *m, const int16_t *s_q15,
+                                                int32_t *scores, uint8_t *action,
+                                                uint16_t *dims)
+{
+    if (shape_dk(m) != NAVHD_DK_8_4 || m->n > NAVHD_DSP_MAX_N) return NAVHD_ERR_BAD_LENGTH;
+    uint32_t h[NAVHD_DSP_MAX_N / 2u];
+    uint32_t args[7] = {
+        navhd_pack16(s_q15[0], s_q15[1]), navhd_pack16(s_q15[2], s_q15[3]),
+        navhd_pack16(s_q15[4], s_q15[5]), navhd_pack16(s_q15[6], s_q15[7]),
+        0, 16u - m->shift, m->shift,
+    };
+    const int32_t *rec = m->ee_table;
+    const unsigned n = m->n, fine = m->fine_start, count = m->ee_count;
+    uint32_t acc[4];
+    acc[0] = acc[1] = acc[2] = 0; /* (an initializer is a memset call at -Os) */
+    unsigned done = 0, cp = 0;
+    for (;;) {
+        const unsigned end = cp < count ? m->ee_dims[cp] : n;
+        do { /* up to the fine part's start first, if it comes before end */
+            const unsigned to = done < fine && fine < end ? fine : end, len = to - done;
+            args[4] = 2u * len; /* bytes of h */
+            navhd_m4_encode((const uint32_t *)(const void *)m->b_q + 4u * done,
+                            m->b_phase + done, h, args);
+            navhd_m4_score_part(h, h + len / 2u,
+                                (const uint32_t *)(const void *)m->c_q + 3u * (done / 4u), acc);
+            done = to;
+            if (done == fine) {
+                acc[0] <<= m->fine_shift;
+                acc[1] <<= m->fine_shift;
+                acc[2] <<= m->fine_shift;
+            }
+        } while (done < end);
+        if (cp == count) break;
+        acc[3] = 0u - acc[0] - acc[1] - acc[2];
+        if (early_stop4(acc, rec, action)) {
+            early_scores(m, acc, done < fine ? m->fine_shift : 0u, scores);
+            if (dims != NULL) *dims = (uint16_t)done;
+            return NAVHD_OK;
+        }
+        rec += 4u + 16u;
+        ++cp;
+    }
+    /* (fine_start = 0: no coarse part, so the shift it skipped had nothing to shift) */
+    early_scores(m, acc, 0u, scores); /* the full sums: the same as the full path's scores */
+    if (dims != NULL) *dims = (uint16_t)n;
+    return argmax(scores, 4, action);
+}
+
 __attribute__((always_inline)) static inline navhd_status_t
 infer_dsp_into(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores, uint8_t *action,
                uint32_t *h_pairs)
 {
-    if (m->d != 8u || m->k != 4u || m->n > NAVHD_DSP_MAX_N) return NAVHD_ERR_BAD_LENGTH;
+    if (shape_dk(m) != NAVHD_DK_8_4 || m->n > NAVHD_DSP_MAX_N) return NAVHD_ERR_BAD_LENGTH;
     const uint32_t *h_end = h_pairs + m->n / 2u;
     const uint32_t args[7] = {
         navhd_pack16(s_q15[0], s_q15[1]), navhd_pack16(s_q15[2], s_q15[3]),
@@ -136,13 +297,6 @@ infer_dsp_into(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores, ui
     return argmax(scores, 4, action);
 }
 
-/* noipa: GCC -Os would otherwise split this function in two (an extra call per inference:
- * 5,270 instructions instead of 5,267). Clang has no such attribute and no such split. */
-#if defined(__GNUC__) && !defined(__clang__)
-#define NAVHD_NO_SPLIT __attribute__((noipa))
-#else
-#define NAVHD_NO_SPLIT
-#endif
 NAVHD_NO_SPLIT navhd_status_t navhd_infer_dsp(const navhd_model_t *m,
                                                       const int16_t *s_q15, int32_t *scores,
                                                       uint8_t *action)
@@ -174,10 +328,15 @@ navhd_status_t navhd_infer(const navhd_model_t *model, const int16_t *s_q15, siz
         if (s_q15[j] < 0) return NAVHD_ERR_BAD_VALUE;
     }
 #if NAVHD_HAVE_DSP
-    if (d == 8u && k == 4u) return navhd_infer_dsp(model, s_q15, scores, action);
+    if (d == 8u && k == 4u) {
+        /* the early-exit test here, where it costs 2 instructions (in navhd_infer_dsp it cost
+         * 8: registers); the one load shape_dk saves there pays for them */
+        return model->ee_count ? navhd_infer_early(model, s_q15, scores, action, NULL)
+                               : navhd_infer_dsp(model, s_q15, scores, action);
+    }
 #endif
 #if NAVHD_WITH_PORTABLE
-    return navhd_infer_portable(model, s_q15, scores, action);
+    return navhd_infer_portable(model, s_q15, scores, action, NULL);
 #else
     return NAVHD_ERR_BAD_LENGTH;
 #endif

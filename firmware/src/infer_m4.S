@@ -52,6 +52,25 @@ navhd_m4_encode:
     .ltorg
     .size navhd_m4_encode, . - navhd_m4_encode
 
+/* One block of 4 dimensions of the similarity: h pairs from r0, 3 words of C from r2 (both
+ * post-incremented), acc in r4-r6, r8-r12 and \t scratch. */
+    .macro score_block t
+    ldrd    r8, r9, [r0], #8
+    ldm     r2!, {r10, r11, r12}
+    sxtb16  \t, r10
+    smlad   r4, \t, r8, r4
+    sxtb16  \t, r10, ror #8
+    smlad   r4, \t, r9, r4
+    sxtb16  \t, r11
+    smlad   r5, \t, r8, r5
+    sxtb16  \t, r11, ror #8
+    smlad   r5, \t, r9, r5
+    sxtb16  \t, r12
+    smlad   r6, \t, r8, r6
+    sxtb16  \t, r12, ror #8
+    smlad   r6, \t, r9, r6
+    .endm
+
 /* void navhd_m4_score(const uint32_t *h_pairs, const uint32_t *h_fine, const uint32_t *c_blocks,
  *                     int32_t scores[4], const uint32_t *h_end, uint32_t fine_shift,
  *                     const int32_t k_q[3]);
@@ -73,20 +92,7 @@ navhd_m4_score:
     cmp     r0, r1
     beq     2f
 1:
-    ldrd    r8, r9, [r0], #8
-    ldm     r2!, {r10, r11, r12}
-    sxtb16  r3, r10
-    smlad   r4, r3, r8, r4
-    sxtb16  r3, r10, ror #8
-    smlad   r4, r3, r9, r4
-    sxtb16  r3, r11
-    smlad   r5, r3, r8, r5
-    sxtb16  r3, r11, ror #8
-    smlad   r5, r3, r9, r5
-    sxtb16  r3, r12
-    smlad   r6, r3, r8, r6
-    sxtb16  r3, r12, ror #8
-    smlad   r6, r3, r9, r6
+    score_block r3
     cmp     r0, r1
     bne     1b
 2:  /* after the coarse part: shift, run on to h_end; after the fine part: shift by 0, stop.
@@ -112,6 +118,29 @@ navhd_m4_score:
     pop     {r4-r11, pc}
     .size navhd_m4_score, . - navhd_m4_score
     .ltorg
+
+/* void navhd_m4_score_part(const uint32_t *h_pairs, const uint32_t *h_end,
+ *                          const uint32_t *c_blocks, uint32_t acc[3]);
+ * acc[a] += the sums of navhd_m4_score's loop over [h_pairs, h_end), no shift, no K: one stretch
+ * of the early-exit path (infer.c, navhd_infer_early), 4 instructions per dimension as there and
+ * 6 around. */
+    .section .text.navhd_m4_score_part,"ax",%progbits
+    .global navhd_m4_score_part
+    .type navhd_m4_score_part, %function
+    .thumb_func
+navhd_m4_score_part:
+    push    {r4-r11, lr}
+    ldm     r3, {r4, r5, r6}
+    cmp     r0, r1
+    beq     2f
+1:
+    score_block r7
+    cmp     r0, r1
+    bne     1b
+2:
+    stm     r3, {r4, r5, r6}
+    pop     {r4-r11, pc}
+    .size navhd_m4_score_part, . - navhd_m4_score_part
 
 /* void navhd_m4_score64(const uint32_t *h_pairs, const uint32_t *h_end, const uint32_t *c_blocks,
  *                       int64_t acc[4]);

@@ -31,11 +31,31 @@ navhd_status_t navhd_model_parse(navhd_model_t *model, const uint8_t *blob, size
         return NAVHD_ERR_BAD_MODEL;
     const blob_header_t *h = (const blob_header_t *)(const void *)blob;
     const uint16_t n = h->n, d = h->d, k = h->k;
-    if (h->magic != NAVHD_BLOB_MAGIC || h->format != NAVHD_BLOB_FORMAT ||
-        h->header_size != NAVHD_BLOB_HEADER || n == 0 || (n & 3u) != 0 || d == 0 ||
-        (d & 1u) != 0 || d > NAVHD_MAX_D || k < 2u || k > NAVHD_MAX_K || h->shift > 16u ||
-        h->fine_start > n || (h->fine_start & 3u) != 0 ||
-        h->fine_shift > NAVHD_MAX_FINE_SHIFT || navhd_blob_size(n, d, k) != len)
+    if (h->magic != NAVHD_BLOB_MAGIC || h->header_size != NAVHD_BLOB_HEADER || n == 0 ||
+        (n & 3u) != 0 || d == 0 || (d & 1u) != 0 || d > NAVHD_MAX_D || k < 2u ||
+        k > NAVHD_MAX_K || h->shift > 16u || h->fine_start > n || (h->fine_start & 3u) != 0 ||
+        h->fine_shift > NAVHD_MAX_FINE_SHIFT)
+        return NAVHD_ERR_BAD_MODEL;
+    size_t want = navhd_blob_size(n, d, k);
+    /* format 3: the early-exit section lies where format 2's CRC would be (4-aligned) */
+    const uint8_t *ee = blob + want - 4u;
+    uint32_t count = 0;
+    if (h->format == NAVHD_BLOB_FORMAT_EARLY) {
+        if (len < want + NAVHD_EE_HEADER) return NAVHD_ERR_BAD_MODEL; /* before reading it */
+        count = ee[0];
+        const uint16_t *dims = (const uint16_t *)(const void *)(ee + 4);
+        if (count > NAVHD_EE_MAX || ee[2] != 0 || ee[3] != 0) return NAVHD_ERR_BAD_MODEL;
+        for (uint32_t c = 0, last = 0; c < NAVHD_EE_MAX; last = dims[c++]) {
+            /* increasing multiples of 4 in (0, n): whole SMLAD blocks; unused slots 0 */
+            if (c < count ? (dims[c] <= last || dims[c] >= n || (dims[c] & 3u) != 0)
+                          : dims[c] != 0)
+                return NAVHD_ERR_BAD_MODEL;
+        }
+        want += NAVHD_EE_HEADER + 4u * count * (k + (uint32_t)k * k);
+    } else if (h->format != NAVHD_BLOB_FORMAT) {
+        return NAVHD_ERR_BAD_MODEL;
+    }
+    if (want != len)
         return NAVHD_ERR_BAD_MODEL;
     uint32_t crc;
     __builtin_memcpy(&crc, blob + len - 4u, 4); /* one load: blob and len are 4-aligned */
@@ -60,6 +80,9 @@ navhd_status_t navhd_model_parse(navhd_model_t *model, const uint8_t *blob, size
     p += 2u * (size_t)n;
     model->c_q = (const int8_t *)(const void *)p;
     model->k_q = (const int32_t *)(const void *)(p + (size_t)n * (k - 1u));
+    model->ee_count = (uint8_t)count;
+    model->ee_dims = (const uint16_t *)(const void *)(ee + 4);
+    model->ee_table = (const int32_t *)(const void *)(ee + NAVHD_EE_HEADER);
     return NAVHD_OK;
 }
 

@@ -89,7 +89,7 @@ static void test_single_updates(void **state)
         /* the portable path agrees on the adapted C too */
         assert_int_equal(navhd_infer_portable(&model,
                                               &golden_shipped_input[GOLDEN_ADAPT_PROBE * 8],
-                                              scores, &a), NAVHD_OK);
+                                              scores, &a, NULL), NAVHD_OK);
         assert_memory_equal(scores, &golden_adapt_single_scores[t * 4], sizeof scores);
         navhd_adapt_rollback(&ad, &model);
         assert_ptr_equal(model.c_q, golden_shipped_blob + (sizeof golden_shipped_blob - 4u -

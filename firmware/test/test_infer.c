@@ -31,7 +31,7 @@ static void test_shipped_model_both_paths(void **state)
         const int32_t *want = &golden_shipped_scores[i * 4];
         int32_t got[4];
         uint8_t a = 0xFF;
-        assert_int_equal(navhd_infer_portable(&m, s, got, &a), NAVHD_OK);
+        assert_int_equal(navhd_infer_portable(&m, s, got, &a, NULL), NAVHD_OK);
         assert_memory_equal(got, want, sizeof got);
         assert_int_equal(a, golden_shipped_action[i]);
         memset(got, 0, sizeof got);

@@ -69,6 +69,7 @@ typedef struct {
     uint32_t refused; /**< updates refused (a score could overflow) since start */
     const int8_t *base_c;  /**< the model's own C and K, restored by a rollback */
     const int32_t *base_k;
+    uint8_t base_ee; /**< the model's early-exit checkpoints, off while C is adapted */
     uint32_t l1[NAVHD_MAX_K]; /**< sum_i w_i |C[a][i]| per action (implied row included) */
     navhd_adapt_decision_t dec[2];
     int32_t k_q[NAVHD_MAX_K - 1];

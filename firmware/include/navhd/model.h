@@ -39,6 +39,23 @@
  *
  * C is stored in blocks of 4 dimensions per stored action so one 32-bit load feeds two SMLADs.
  * Format 1 (a 256-bin sine table, one C step, all k rows) is refused: export the model again.
+ *
+ * Format 3 (early exit, `navhd export --early-exit`) is format 2 with one more section before
+ * the CRC:
+ *
+ *    u8 count (0..NAVHD_EE_MAX) | u8 rule (informative: 1 exact, 2 statistical) | u16 0 |
+ *    u16 dims[NAVHD_EE_MAX] (increasing multiples of 4 in (0, n), unused slots 0) |
+ *    i32 table[count][k + k * k]: per checkpoint o[k], then T[k][k] (row = leader)
+ *
+ * After the first m = dims[c] dimensions the inference has the accumulators acc_a (the stored
+ * rows' sums, in coarse units while m < fine_start, shifted once m >= fine_start) and
+ * acc_{k-1} = -(the others). With u_a = acc_a - o_a and L = argmax u (first on ties) it stops
+ * iff u_L - u_b > T[L][b] for every b (int32, wrapping; T[L][L] = INT32_MIN), answering L and
+ * the partial scores (acc_a << sc) - K_a (sc = fine_shift while m < fine_start, else 0; the last
+ * one minus the others). Both rules (an exact bound on what the remaining dimensions can move,
+ * or thresholds fitted on calibration frames) are such tables, written by
+ * navhd.export.early_exit. Zero checkpoints run the full path. The dimensions keep the model's
+ * own order in such a blob (fixed_point.quantize_navhd, `checkpoints`).
  */
 #ifndef NAVHD_MODEL_H
 #define NAVHD_MODEL_H
@@ -50,6 +67,9 @@
 
 #define NAVHD_BLOB_MAGIC 0x3144484Eu /**< "NHD1" little-endian */
 #define NAVHD_BLOB_FORMAT 2u
+#define NAVHD_BLOB_FORMAT_EARLY 3u /**< format 2 + the early-exit section */
+#define NAVHD_EE_MAX 4u            /**< checkpoints a format 3 blob may carry */
+#define NAVHD_EE_HEADER 12u        /**< count, rule, 0, dims[NAVHD_EE_MAX] */
 #define NAVHD_BLOB_HEADER 24u
 #define NAVHD_MAX_D 16u /**< sensors a model may read */
 #define NAVHD_MAX_K 8u  /**< actions a model may score */
@@ -86,16 +106,20 @@ static inline int32_t navhd_sin_q14(uint32_t phase)
 /** A parsed model: pointers into the blob it came from (which must outlive it). */
 typedef struct {
     uint32_t version;
-    uint16_t n, d, k;
+    uint16_t d, k;                /**< adjacent and 4-aligned: the SMLAD path checks both at once */
+    uint16_t n;
     uint16_t fine_start;          /**< first dimension of the fine part */
     uint8_t shift;
     uint8_t fine_shift;           /**< the coarse part's sums are shifted left by this */
+    uint8_t ee_count;             /**< early-exit checkpoints (0: the full path; format 2) */
     float score_scale;            /**< float score = int score * score_scale */
     const uint16_t *max_range_mm; /**< [d] */
     const int16_t *b_q;           /**< [n][d], B / pi * 2^(17 - shift) */
     const uint16_t *b_phase;      /**< [n], b / 2 pi * 2^16 */
     const int8_t *c_q;            /**< [n/4][k-1][4]: the last action's row is implied */
     const int32_t *k_q;           /**< [k-1] */
+    const uint16_t *ee_dims;      /**< [ee_count] checkpoints (format 3) */
+    const int32_t *ee_table;      /**< [ee_count][k + k * k] */
 } navhd_model_t;
 
 /** 1: build the portable path too (host, and any target without the DSP extension). The
@@ -111,7 +135,8 @@ typedef struct {
 /** 1 when navhd_infer runs models of this shape in this build. */
 int navhd_model_supported(const navhd_model_t *model);
 
-/** Bytes of a blob for a model of this shape (CRC included). */
+/** Bytes of a format 2 blob for a model of this shape (CRC included); a format 3 blob has
+ *  NAVHD_EE_HEADER + 4 count (k + k k) more. */
 size_t navhd_blob_size(uint16_t n, uint16_t d, uint16_t k);
 
 /**
@@ -148,15 +173,24 @@ int16_t navhd_normalize_q15(uint16_t mm, uint16_t max_mm);
 navhd_status_t navhd_infer(const navhd_model_t *model, const int16_t *s_q15, size_t d,
                            int32_t *scores, size_t k, uint8_t *action);
 
-/** The portable C path (always built; navhd_infer uses the DSP path when it can). */
+/** The portable C path (always built; navhd_infer uses the DSP path when it can), early exit
+ *  included. dims: out, the dimensions summed (n, or the checkpoint it stopped at); may be
+ *  NULL. */
 navhd_status_t navhd_infer_portable(const navhd_model_t *model, const int16_t *s_q15,
-                                    int32_t *scores, uint8_t *action);
-/** The SMLAD path for d = 8, k = 4 (real intrinsics on Cortex-M4, C emulation on the host). */
+                                    int32_t *scores, uint8_t *action, uint16_t *dims);
+/** The SMLAD path of a model with early-exit checkpoints (d = 8, k = 4; navhd_infer runs it
+ *  for such a model): encodes and sums stretch by stretch up to each checkpoint. dims as
+ *  navhd_infer_portable's. */
+navhd_status_t navhd_infer_early(const navhd_model_t *model, const int16_t *s_q15,
+                                 int32_t *scores, uint8_t *action, uint16_t *dims);
+/** The SMLAD path for d = 8, k = 4 (real intrinsics on Cortex-M4, C emulation on the host):
+ *  the full path, whatever the model's checkpoints. */
 navhd_status_t navhd_infer_dsp(const navhd_model_t *model, const int16_t *s_q15,
                                int32_t *scores, uint8_t *action);
 /**
  * @brief The SMLAD path (d = 8, k = 4 only) keeping the state hypervector, for on-board
- *        learning (adapt.h): the same scores and action as navhd_infer.
+ *        learning (adapt.h): the full path's scores and action (no early exit: learning needs
+ *        every dimension of h).
  * @param h_pairs [n/2] out: SIN_Q14(phase_i) as halfword pairs (h0, h2), (h1, h3) per block of
  *        4 dimensions
  * @return as navhd_infer (NAVHD_ERR_BAD_LENGTH for any other shape)

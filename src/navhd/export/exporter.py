@@ -49,6 +49,7 @@ class ExportReport:
     disagreement_max_float_margin: float  # float top-2 gap of the closest call they differ on
     header: str
     blob: str
+    early_exit: dict | None = None  # the rule, checkpoints and what it did (early_exit.py)
 
     @property
     def meets_target(self) -> bool:
@@ -134,23 +135,57 @@ def c_header(blob: bytes, fixed: FixedPointNavHD, source: str) -> str:
     ])
 
 
+def plain_model(model: torch.nn.Module) -> torch.nn.Module:
+    """A shaped NavHD (an envelope option on, docs/EARLY_TERMINATION.md) folded into the plain
+    one with the same scores (`NavHD.folded`): the blob holds the C the scores use."""
+    return model.folded() if getattr(model, "shaped", False) else model
+
+
 def export_model(model: torch.nn.Module, model_name: str, layout: dict | None, out_dir: Path,
                  version: int, source: str, *, frames: FrameSource, observations: int = 4000,
-                 seed: int = 0) -> ExportReport:
+                 seed: int = 0, early_exit: str = "none",
+                 checkpoints: tuple[int, ...] | None = None) -> ExportReport:
     """Quantize a float NavHD, write header + blob + report.json into out_dir; `frames` gives
-    the range frames to calibrate on and to measure agreement on (different seeds)."""
+    the range frames to calibrate on and to measure agreement on (different seeds).
+
+    early_exit: "none" (format 2, the full path), "exact" or "stat" (format 3: the rule's
+    thresholds fitted on the calibration frames, `navhd.export.early_exit`); checkpoints: the
+    dimensions to test at, or None for the cheapest set on the calibration frames. The report's
+    early_exit gives both rules on the held-out frames (the one not written beside)."""
     if model_name != "navhd":
         raise ValueError(f"the firmware runs NavHD models; {model_name!r} cannot be exported")
-    model = model.eval()
+    model = plain_model(model.eval())
     B, b, C = navhd_parameters(model)
     max_range = max_ranges_from_layout(layout, B.shape[1])
     # calibration and held-out frames come from different rollouts (seeds)
     calib = frames(model, layout, observations, seed + 7919)
     probe = quantize_navhd(B, b, C, max_range, version=version)
-    fixed = quantize_navhd(B, b, C, max_range, version=version,
-                           calibration_q15=observe_q15(calib, probe))
-    blob = to_blob(fixed)
+    calib_q15 = observe_q15(calib, probe)
     ranges = frames(model, layout, observations, seed)
+    ee_report = None
+    if early_exit == "none":
+        fixed = quantize_navhd(B, b, C, max_range, version=version, calibration_q15=calib_q15)
+    else:
+        from navhd.export import early_exit as ee
+
+        held_q15 = observe_q15(ranges, probe)
+        ee_report = {}
+        for rule in ("exact", "stat"):
+            def quantize(dims: tuple[int, ...], feedback: str = ee.FEEDBACK[rule]):
+                return quantize_navhd(B, b, C, max_range, version=version,
+                                      calibration_q15=calib_q15, checkpoints=dims,
+                                      feedback=feedback)
+
+            plan = ee.fit(quantize, calib_q15, rule, checkpoints)
+            ee_report[rule] = {"checkpoints": list(plan.dims), "z": plan.z,
+                               "feedback": ee.FEEDBACK[rule], "calibration": plan.calibration,
+                               "held_out": ee.measure(plan.model, held_q15),
+                               "float_agreement": agreement(model, plan.model, ranges,
+                                                            max_range)[0]}
+            if rule == early_exit:
+                fixed = plan.model
+        ee_report["rule"] = early_exit
+    blob = to_blob(fixed)
     agree, agree_clear, err, worst_gap = agreement(model, fixed, ranges, max_range)
     out_dir.mkdir(parents=True, exist_ok=True)
     header_path = out_dir / HEADER_NAME
@@ -165,15 +200,16 @@ def export_model(model: torch.nn.Module, model_name: str, layout: dict | None, o
         agreement=agree, agreement_on_clear_margin=agree_clear,
         max_score_error=err if math.isfinite(err) else -1.0,
         disagreement_max_float_margin=worst_gap,
-        header=str(header_path), blob=str(blob_path),
+        header=str(header_path), blob=str(blob_path), early_exit=ee_report,
     )
     (out_dir / "export_report.json").write_text(json.dumps(asdict(report), indent=2) + "\n")
     return report
 
 
 def export_checkpoint(model_path: str | Path, out_dir: str | Path, version: int | None = None,
-                      *, frames: FrameSource, observations: int = 4000,
-                      seed: int = 0) -> ExportReport:
+                      *, frames: FrameSource, observations: int = 4000, seed: int = 0,
+                      early_exit: str = "none",
+                      checkpoints: tuple[int, ...] | None = None) -> ExportReport:
     """Load a checkpoint (navhd.checkpoint) and export it; see `export_model`.
 
     Args:
@@ -181,6 +217,7 @@ def export_checkpoint(model_path: str | Path, out_dir: str | Path, version: int 
         out_dir: where navhd_model_blob.h, navhd_model.bin and export_report.json go.
         version: model_version for the blob; default the checkpoint's (trainer_state or extra
             'model_version'), else 1.
+        early_exit, checkpoints: as `export_model`.
     """
     from navhd.checkpoint import load_checkpoint
 
@@ -195,4 +232,5 @@ def export_checkpoint(model_path: str | Path, out_dir: str | Path, version: int 
             version = 1
     return export_model(model, ckpt.model_name, ckpt.layout, Path(out_dir), int(version),
                         source=Path(model_path).as_posix(), frames=frames,
-                        observations=observations, seed=seed)
+                        observations=observations, seed=seed, early_exit=early_exit,
+                        checkpoints=checkpoints)

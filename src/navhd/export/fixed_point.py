@@ -33,6 +33,11 @@ SIN_LERP_SIZE = 1 << SIN_LERP_BITS
 SIN_AMPLITUDE = 16384  # Q14
 BLOB_MAGIC = b"NHD1"
 BLOB_FORMAT = 2  # 2: interpolated sine, two C steps, no implied last row of C; 1 is refused
+BLOB_FORMAT_EARLY = 3  # format 2 + the early-exit section before the CRC (`EarlyExit`)
+EE_MAX = 4  # checkpoints a format 3 blob may carry
+EE_HEADER = 12  # u8 count, u8 rule, u16 0, u16 dims[EE_MAX]
+RULE_NONE, RULE_EXACT, RULE_STAT = 0, 1, 2  # what the thresholds were fitted for (informative)
+INT32_MAX = 2**31 - 1
 FINE_SHIFT = 2  # the small-C dimensions get int8 steps 4x finer
 BLOB_HEADER = 24
 # magic, format, header size, model_version, n, d u8, k u8, fine_start, shift, fine_shift, scale
@@ -91,6 +96,37 @@ def sin_q14(phase: np.ndarray) -> np.ndarray:
 
 
 @dataclass
+class EarlyExit:
+    """The early-exit section of a format 3 blob (firmware/include/navhd/model.h).
+
+    At checkpoint c, after the first dims[c] dimensions (a multiple of 4, increasing, < n), the
+    firmware has acc_a = sum_{i < m} w_i Cq[a, i] SIN_Q14(phase_i) for the stored rows (w_i = 1
+    before fine_start; once m >= fine_start the coarse sums are shifted as in the full path) and
+    acc_{k-1} = -(the others). With table[c] = (o[k], T[k][k]):
+
+        u_a = acc_a - o_a,  L = argmax u (first on ties),
+        stop iff u_L - u_b > T[L][b] for every b             (int32, wrapping)
+
+    and then it answers L with the partial scores P_a = (acc_a << sc) - K_a (sc = fine_shift
+    before fine_start, else 0; the last one minus the others), having summed dims[c]
+    dimensions. Both rules are such tables (`navhd.export.early_exit` fits them): the exact
+    rule's T bounds what the remaining dimensions can move, the statistical one's is fitted on
+    calibration frames; their T[L][L] is INT32_MIN (the leader passes against itself, so the
+    test needs no branch for it). No checkpoint: the full path.
+
+    Shapes: dims [c] int, table [c, k + k * k] int32.
+    """
+
+    rule: int
+    dims: np.ndarray
+    table: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(len(self.dims))
+
+
+@dataclass
 class FixedPointNavHD:
     """A quantized NavHD model, the arrays exactly as the blob stores them.
 
@@ -110,6 +146,7 @@ class FixedPointNavHD:
     k_q: np.ndarray
     fine_start: int = 0
     fine_shift: int = 0
+    early_exit: EarlyExit | None = None  # None: format 2 (no section)
 
     @property
     def n(self) -> int:
@@ -173,7 +210,8 @@ def _round_with_error_feedback(W: np.ndarray, H: np.ndarray, step: np.ndarray) -
 
 def quantize_navhd(
     B: np.ndarray, b: np.ndarray, C: np.ndarray, max_range_m: np.ndarray, version: int = 0,
-    calibration_q15: np.ndarray | None = None,
+    calibration_q15: np.ndarray | None = None, checkpoints: tuple[int, ...] | None = None,
+    feedback: str = "global",
 ) -> FixedPointNavHD:
     """Quantize float NavHD parameters.
 
@@ -192,6 +230,17 @@ def quantize_navhd(
         calibration_q15: [N, d] typical inputs (firmware Q15); when given, C is rounded with
             error feedback on their features instead of to nearest. Keep them apart from the
             observations the agreement is measured on.
+        checkpoints: None (the full path's quantization, above). A tuple (early exit, maybe
+            empty): the dimensions keep the model's own order, since early exit reads its
+            prefixes (a shaped model puts its decisive dimensions first), and the fine part is
+            the longest suffix that fits the fine step, from the last checkpoint on at the
+            earliest (a faded tail is all fine, so finer than with half the dimensions).
+        feedback: with checkpoints, "global" (error feedback over all dimensions, as above: the
+            full sum stays close to the float one; the statistical rule is fitted to the
+            prefixes this gives) or "stretch" (error feedback inside each stretch between
+            checkpoints only: every prefix a checkpoint reads is rounded faithfully on its own
+            and no error of the prefix is written into the faded tail, which the exact rule must
+            bound; the full sum then agrees less often with the float model).
     """
     B = np.asarray(B, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
@@ -218,10 +267,19 @@ def quantize_navhd(
     # feedback (at most half), a multiple of 4 (whole SMLAD blocks)
     dim_peak = np.max(np.abs(C), axis=0)
     by_peak = np.argsort(dim_peak, kind="stable")
-    fits = int(np.sum(dim_peak <= 0.75 * c_peak / (1 << FINE_SHIFT)))
-    fine = np.sort(by_peak[: min(fits, n // 2) // 4 * 4])
-    order = np.concatenate([np.setdiff1d(np.arange(n), fine), fine])
-    fine_start = n - len(fine)
+    small = dim_peak <= 0.75 * c_peak / (1 << FINE_SHIFT)
+    if checkpoints is None:
+        fits = int(np.sum(small))
+        fine = np.sort(by_peak[: min(fits, n // 2) // 4 * 4])
+        order = np.concatenate([np.setdiff1d(np.arange(n), fine), fine])
+        fine_start = n - len(fine)
+    else:
+        checkpoints = _check_checkpoints(checkpoints, n)
+        order = np.arange(n)
+        fine_start = n
+        lowest = max(checkpoints, default=0)
+        while fine_start - 4 >= lowest and np.all(small[fine_start - 4 : fine_start]):
+            fine_start -= 4
     B, b, C = B[order], b[order], C[:, order]
     weights = dim_weights(n, fine_start, FINE_SHIFT)
     steps = c_step * weights / (1 << FINE_SHIFT)  # coarse: c_step, fine: c_step / 2^shift
@@ -238,7 +296,16 @@ def quantize_navhd(
         c_q = np.clip(np.rint(C / steps), -127, 127).astype(np.int8)
     else:
         F = _features(b_q, b_phase, shift, calibration_q15)
-        c_q = _round_with_error_feedback(C, F.T @ F, steps).astype(np.int8)
+        if checkpoints is None or feedback == "global":
+            c_q = _round_with_error_feedback(C, F.T @ F, steps).astype(np.int8)
+        else:  # one stretch at a time: no error crosses a checkpoint
+            if feedback != "stretch":
+                raise ValueError(f"feedback must be 'global' or 'stretch', not {feedback!r}")
+            edges = [0, *checkpoints, n]
+            c_q = np.zeros(C.shape, dtype=np.int8)
+            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+                Fs = F[:, lo:hi]
+                c_q[:, lo:hi] = _round_with_error_feedback(C[:, lo:hi], Fs.T @ Fs, steps[lo:hi])
     model = FixedPointNavHD(
         version=int(version),
         shift=shift,
@@ -253,6 +320,15 @@ def quantize_navhd(
     )
     check_score_range(model)
     return model
+
+
+def _check_checkpoints(checkpoints: tuple[int, ...], n: int) -> tuple[int, ...]:
+    dims = tuple(int(m) for m in checkpoints)
+    if len(dims) > EE_MAX or any(m % 4 or not 0 < m < n for m in dims) or list(dims) != sorted(
+            set(dims)):
+        raise ValueError(f"early-exit checkpoints must be at most {EE_MAX} increasing multiples "
+                         f"of 4 in (0, {n}); got {dims}")
+    return dims
 
 
 def check_score_range(model: FixedPointNavHD) -> None:
@@ -317,6 +393,79 @@ def infer(model: FixedPointNavHD, s_q15: np.ndarray) -> tuple[np.ndarray, np.nda
     return scores, np.argmax(scores, axis=1)  # argmax picks the first of equal scores, as C does
 
 
+def _wrap32(x: np.ndarray) -> np.ndarray:
+    """int64 values mod 2^32 as int32 (two's complement), kept in int64."""
+    x = np.asarray(x, dtype=np.int64) & 0xFFFFFFFF
+    return np.where(x >= 2**31, x - 2**32, x)
+
+
+def sin_features(model: FixedPointNavHD, s_q15: np.ndarray) -> np.ndarray:
+    """[N, n] int64: SIN_Q14(phase_i), what the encoder writes into h."""
+    s = np.atleast_2d(np.asarray(s_q15, dtype=np.int64))
+    acc = (s @ model.b_q.astype(np.int64).T) & 0xFFFFFFFF
+    return sin_q14(((acc << model.shift) + (model.b_phase.astype(np.int64) << 16)) & 0xFFFFFFFF)
+
+
+def checkpoint_shift(model: FixedPointNavHD, m: int) -> int:
+    """sc: the accumulators after m dimensions are in units of 2^sc fine steps (before
+    fine_start the coarse sums are not shifted yet)."""
+    return model.fine_shift if m < model.fine_start else 0
+
+
+def checkpoint_acc(model: FixedPointNavHD, h: np.ndarray, m: int) -> np.ndarray:
+    """[N, k] int64 (int32 values): the firmware's accumulators after the first m dimensions,
+    the implied last row included, wrapping as uint32 sums do."""
+    w = np.ones(m, dtype=np.int64)
+    if m >= model.fine_start:
+        w[: model.fine_start] = 1 << model.fine_shift
+    acc = _wrap32(h[:, :m] @ (model.c_q[:, :m].astype(np.int64) * w).T)
+    return np.hstack([acc, _wrap32(-acc.sum(axis=1, keepdims=True))])
+
+
+def partial_scores(model: FixedPointNavHD, acc: np.ndarray, m: int) -> np.ndarray:
+    """[N, k]: the scores answered on a stop after m dimensions, (acc_a << sc) - K_a and the
+    implied last one (the later dimensions' variable part left out)."""
+    rows = _wrap32((acc[:, :-1] << checkpoint_shift(model, m)) - model.k_q.astype(np.int64))
+    return np.hstack([rows, _wrap32(-rows.sum(axis=1, keepdims=True))])
+
+
+def checkpoint_decide(table: np.ndarray, acc: np.ndarray, k: int) -> tuple[np.ndarray,
+                                                                           np.ndarray]:
+    """(stop [N] bool, leader [N]) of one checkpoint's table (EarlyExit) on accumulators [N, k],
+    exactly as the firmware tests it."""
+    o = table[:k].astype(np.int64)
+    t = table[k:].astype(np.int64).reshape(k, k)
+    u = _wrap32(acc - o)
+    lead = np.argmax(u, axis=1)  # first of equal values, as the C loop
+    rows = np.arange(len(u))
+    diff = _wrap32(u[rows, lead][:, None] - u)
+    return np.all(diff > t[lead], axis=1), lead  # b = L too: T[L][L] is INT32_MIN
+
+
+def infer_early(model: FixedPointNavHD, s_q15: np.ndarray,
+                h: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(scores [N, k] int32, actions [N], dimensions summed [N]), bit for bit navhd_infer with
+    the model's early-exit section (`EarlyExit`; none or no checkpoint: `infer`, n summed).
+    A frame that stops answers its partial scores. `h`: sin_features(model, s_q15) if known."""
+    scores, actions = infer(model, s_q15)
+    scores, actions = scores.astype(np.int64), actions.astype(np.int64)
+    dims = np.full(len(actions), model.n, dtype=np.int64)
+    ee = model.early_exit
+    if ee is None or ee.count == 0:
+        return scores.astype(np.int32), actions, dims
+    h = sin_features(model, s_q15) if h is None else h
+    open_ = np.ones(len(actions), dtype=bool)
+    for m, table in zip(ee.dims, ee.table, strict=True):
+        m = int(m)
+        acc = checkpoint_acc(model, h, m)
+        stop, lead = checkpoint_decide(table, acc, model.k)
+        now = open_ & stop
+        scores[now] = partial_scores(model, acc[now], m)
+        actions[now], dims[now] = lead[now], m
+        open_ &= ~stop
+    return scores.astype(np.int32), actions, dims
+
+
 def float_scores(model: FixedPointNavHD, scores: np.ndarray) -> np.ndarray:
     """The firmware's float scores: (float)score * score_scale, in float32."""
     return np.asarray(scores, dtype=np.float32) * np.float32(model.score_scale)
@@ -329,17 +478,32 @@ def _pad4(data: bytes) -> bytes:
     return data + b"\0" * (-len(data) % 4)
 
 
-def blob_size(n: int, d: int, k: int) -> int:
+def blob_size(n: int, d: int, k: int, checkpoints: int | None = None) -> int:
+    """Bytes of a blob (CRC included): format 2, or format 3 with that many checkpoints."""
     up = lambda x: (x + 3) & ~3  # noqa: E731
-    return BLOB_HEADER + up(2 * d) + up(2 * n * d) + up(2 * n) + up(n * (k - 1)) + 4 * (k - 1) + 4
+    ee = 0 if checkpoints is None else EE_HEADER + 4 * checkpoints * (k + k * k)
+    return (BLOB_HEADER + up(2 * d) + up(2 * n * d) + up(2 * n) + up(n * (k - 1)) + 4 * (k - 1)
+            + ee + 4)
+
+
+def _early_exit_bytes(ee: EarlyExit, n: int, k: int) -> bytes:
+    dims = _check_checkpoints(tuple(int(m) for m in ee.dims), n)
+    table = np.asarray(ee.table, dtype=np.int64)
+    if table.shape != (len(dims), k + k * k) or np.any(np.abs(table + 0.5) > 2**31):
+        raise ValueError(f"early-exit table must be [{len(dims)}, {k + k * k}] int32")
+    slots = list(dims) + [0] * (EE_MAX - len(dims))
+    return (struct.pack("<BBH4H", len(dims), int(ee.rule), 0, *slots)
+            + table.astype("<i4").tobytes())
 
 
 def to_blob(model: FixedPointNavHD) -> bytes:
     """The blob `navhd export` writes and ModelChunk carries (layout in model.h)."""
     n, d, k = model.n, model.d, model.k
+    ee = model.early_exit
     header = struct.pack(
-        HEADER_LAYOUT, BLOB_MAGIC, BLOB_FORMAT, BLOB_HEADER, model.version, n, d, k,
-        model.fine_start, model.shift, model.fine_shift, model.score_scale,
+        HEADER_LAYOUT, BLOB_MAGIC, BLOB_FORMAT if ee is None else BLOB_FORMAT_EARLY,
+        BLOB_HEADER, model.version, n, d, k, model.fine_start, model.shift, model.fine_shift,
+        model.score_scale,
     )
     # C in blocks of 4 dimensions per stored action: [n/4][k - 1][4].
     c_blocked = model.c_q.reshape(k - 1, n // 4, 4).transpose(1, 0, 2)
@@ -350,6 +514,7 @@ def to_blob(model: FixedPointNavHD) -> bytes:
         _pad4(model.b_phase.astype("<u2").tobytes()),
         _pad4(np.ascontiguousarray(c_blocked).astype(np.int8).tobytes()),
         model.k_q.astype("<i4").tobytes(),
+        b"" if ee is None else _early_exit_bytes(ee, n, k),
     ])
     return body + struct.pack("<I", zlib.crc32(body))
 
@@ -361,9 +526,10 @@ def from_blob(blob: bytes) -> FixedPointNavHD:
     magic, fmt, hsize = struct.unpack_from("<4sHH", blob)
     if magic != BLOB_MAGIC:
         raise ValueError("not a NavHD fixed-point blob (magic)")
-    if fmt != BLOB_FORMAT:
-        raise ValueError(f"blob format {fmt} is not supported (this firmware reads format "
-                         f"{BLOB_FORMAT}); export the model again with `navhd export`")
+    if fmt not in (BLOB_FORMAT, BLOB_FORMAT_EARLY):
+        raise ValueError(f"blob format {fmt} is not supported (this firmware reads formats "
+                         f"{BLOB_FORMAT} and {BLOB_FORMAT_EARLY}); export the model again with "
+                         "`navhd export`")
     if hsize != BLOB_HEADER:
         raise ValueError(f"blob header of {hsize} bytes, format {fmt} has {BLOB_HEADER}")
     _, _, _, version, n, d, k, fine_start, shift, fine_shift, scale = struct.unpack_from(
@@ -373,8 +539,17 @@ def from_blob(blob: bytes) -> FixedPointNavHD:
         raise ValueError(f"bad shape n={n} d={d} k={k} shift={shift}")
     if fine_start > n or fine_start % 4 or fine_shift > MAX_FINE_SHIFT:
         raise ValueError(f"bad fine part: from {fine_start} of {n}, shift {fine_shift}")
-    if len(blob) != blob_size(n, d, k):
-        raise ValueError(f"blob is {len(blob)} bytes, shape says {blob_size(n, d, k)}")
+    count = None
+    if fmt == BLOB_FORMAT_EARLY:
+        at = blob_size(n, d, k) - 4
+        if len(blob) < at + EE_HEADER + 4:
+            raise ValueError("format 3 blob without its early-exit section")
+        count, rule, zero, *slots = struct.unpack_from("<BBH4H", blob, at)
+        if count > EE_MAX or zero or any(slots[count:]):
+            raise ValueError(f"bad early-exit section: {count} checkpoints, {slots}")
+        _check_checkpoints(tuple(slots[:count]), n)
+    if len(blob) != blob_size(n, d, k, count):
+        raise ValueError(f"blob is {len(blob)} bytes, shape says {blob_size(n, d, k, count)}")
     (crc,) = struct.unpack_from("<I", blob, len(blob) - 4)
     if zlib.crc32(blob[:-4]) != crc:
         raise ValueError("blob CRC-32 mismatch")
@@ -391,8 +566,13 @@ def from_blob(blob: bytes) -> FixedPointNavHD:
     b_phase = take("<u2", n).astype(np.uint16)
     c_q = take("i1", n * (k - 1)).reshape(n // 4, k - 1, 4).transpose(1, 0, 2).reshape(k - 1, n)
     k_q = take("<i4", k - 1).astype(np.int32)
+    ee = None
+    if count is not None:
+        off += EE_HEADER
+        table = take("<i4", count * (k + k * k)).reshape(count, k + k * k).astype(np.int32)
+        ee = EarlyExit(int(rule), np.array(slots[:count], dtype=np.int64), table)
     return FixedPointNavHD(int(version), int(shift), float(scale), max_range_mm, b_q, b_phase,
-                           c_q.astype(np.int8), k_q, int(fine_start), int(fine_shift))
+                           c_q.astype(np.int8), k_q, int(fine_start), int(fine_shift), ee)
 
 
 def c_sine_table_source() -> str:
@@ -428,7 +608,7 @@ def decide(model: FixedPointNavHD, ranges_m: list[float]) -> tuple[int, int, np.
         return ACTION_STOP, REASON_MALFORMED, none
     if int(np.isnan(r).sum()) > MAX_UNKNOWN:
         return ACTION_STOP, REASON_UNKNOWN, none
-    scores, actions = infer(model, observe_q15(r, model))
+    scores, actions, _ = infer_early(model, observe_q15(r, model))
     out = none.copy()
     out[: model.k] = float_scores(model, scores[0])[:4]
     return int(actions[0]), REASON_GREEDY, out
