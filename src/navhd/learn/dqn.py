@@ -9,6 +9,10 @@ interface: `update()` calls its closed-form `q_update` with the same Double DQN 
 With `n_step` > 1 the targets are n-step returns (navhd.learn.nstep). Only `train_loop`, or a
 caller that names each row's env, can feed those: recorded transitions (a bag, a topic) are
 refused, since nothing says which of them continue which.
+
+With `per_alpha` > 0 the replay is prioritized (navhd.learn.per): batches are drawn by
+|TD error|^alpha, each sample's loss is scaled by its importance-sampling weight (beta annealed
+to 1), and the sampled rows' priorities are set from the update's TD errors.
 """
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ from torch.nn import functional as F
 from navhd.learn.data import TransitionArrays
 from navhd.learn.envs import EpisodeStats, VectorStepper
 from navhd.learn.nstep import NStepAccumulator, NStepTransitions
+from navhd.learn.per import PrioritizedReplayBuffer
 from navhd.learn.replay import ReplayBuffer
 from navhd.models import Model
 from navhd.models.reacthd import ReactHD
@@ -72,6 +77,16 @@ class DQNConfig:
     """Steps per return: y = sum_{i<m} gamma^i r_{t+i} + gamma^m (1 - done) Q'(s_{t+m}, .),
     m = n_step or fewer where the episode ends first (navhd.learn.nstep). 1 is the paper's
     target (equation (5))."""
+    per_alpha: float = 0.0
+    """Prioritized replay's exponent: P(i) ~ (|TD error_i| + per_eps)^per_alpha
+    (navhd.learn.per). 0 is the paper's uniform replay."""
+    per_beta0: float = 0.4
+    """Prioritized replay: the importance-sampling exponent at episode 0, raised linearly to 1
+    by episode `per_beta_episodes`."""
+    per_beta_episodes: int = 3000
+    """Prioritized replay: the episode at which beta reaches 1 (0: beta is 1 from the start)."""
+    per_eps: float = 1e-3
+    """Prioritized replay: added to |TD error|, so that no transition's priority is 0."""
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> DQNConfig:
@@ -134,8 +149,17 @@ class DQNTrainer:
                              "Q-learning rule; it is an imitation baseline")
         self.model = model
         self.config = config or DQNConfig()
-        if self.config.n_step < 1:
-            raise ValueError(f"n_step must be >= 1, got {self.config.n_step}")
+        cfg = self.config
+        if cfg.n_step < 1:
+            raise ValueError(f"n_step must be >= 1, got {cfg.n_step}")
+        if cfg.per_alpha < 0 or not 0.0 <= cfg.per_beta0 <= 1.0 or cfg.per_beta_episodes < 0:
+            raise ValueError("prioritized replay needs per_alpha >= 0, 0 <= per_beta0 <= 1 and "
+                             f"per_beta_episodes >= 0, got {cfg.per_alpha}, {cfg.per_beta0}, "
+                             f"{cfg.per_beta_episodes}")
+        if cfg.per_alpha > 0 and getattr(model, "gradient_free", False):
+            raise ValueError("prioritized replay weights each sample's loss gradient; "
+                             f"{getattr(model, 'name', type(model).__name__)!r} learns without "
+                             "gradients")
         self.k: int = model.k
         self.obs_dim: int = model.input_dim
         self.target = copy.deepcopy(model).eval()
@@ -144,7 +168,10 @@ class DQNTrainer:
         self.gradient_free = bool(getattr(model, "gradient_free", False))
         self.optimizer = (None if self.gradient_free
                           else torch.optim.Adam(model.parameters(), lr=self.config.lr, fused=True))
-        self.replay = ReplayBuffer(self.config.buffer_size, self.obs_dim, seed=seed + 1)
+        self.replay: ReplayBuffer = (
+            PrioritizedReplayBuffer(cfg.buffer_size, self.obs_dim, cfg.per_alpha, cfg.per_eps,
+                                    seed=seed + 1) if cfg.per_alpha > 0
+            else ReplayBuffer(cfg.buffer_size, self.obs_dim, seed=seed + 1))
         self.rng = np.random.default_rng(seed)
         self._has_modes = any(isinstance(m, (nn.BatchNorm1d, nn.Dropout)) for m in model.modules())
         from navhd.learn.navhd_fast import FastNavHDUpdate
@@ -162,6 +189,16 @@ class DQNTrainer:
     @property
     def epsilon(self) -> float:
         return epsilon_at(self.config, self.episodes)
+
+    @property
+    def per_beta(self) -> float:
+        """Prioritized replay's IS exponent now: per_beta0 raised linearly to 1 over
+        per_beta_episodes episodes."""
+        cfg = self.config
+        if cfg.per_beta_episodes == 0:
+            return 1.0
+        return cfg.per_beta0 + (1.0 - cfg.per_beta0) * min(1.0, self.episodes
+                                                            / cfg.per_beta_episodes)
 
     def act(self, obs: np.ndarray, epsilon: float | None = None) -> np.ndarray:
         """Epsilon-greedy actions. Shapes: obs [E, d] -> actions [E] int64."""
@@ -232,6 +269,8 @@ class DQNTrainer:
         cfg = self.config
         if len(self.replay) < cfg.batch_size:
             return None
+        if isinstance(self.replay, PrioritizedReplayBuffer):
+            return self._update_prioritized(self.replay)
         if self._fast is not None:
             obs, actions, rewards, next_obs, dones, steps = self.replay.sample_numpy(
                 cfg.batch_size)
@@ -250,12 +289,40 @@ class DQNTrainer:
             assert self.optimizer is not None, "every other RL model trains by gradient"
             q = self.model(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
             loss_t = F.huber_loss(q, targets, delta=cfg.huber_delta)  # equation (6)
-            self.optimizer.zero_grad(set_to_none=True)
-            loss_t.backward()
-            nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm, foreach=True)
-            self.optimizer.step()
+            self._gradient_step(loss_t)
             loss, q_mean = float(loss_t.detach()), float(q.detach().mean())
         return self._after_update(loss, q_mean)
+
+    def _update_prioritized(self, replay: PrioritizedReplayBuffer) -> dict[str, float]:
+        """`update` on a prioritized batch: the loss weighted by IS weights, then the batch's
+        priorities set from its TD errors."""
+        cfg = self.config
+        idx, weights, obs, actions, rewards, next_obs, dones, steps = (
+            replay.sample_prioritized(cfg.batch_size, self.per_beta))
+        if self._fast is not None:
+            loss, q_mean = self._fast(obs, actions, rewards, next_obs, dones, cfg.gamma ** steps,
+                                      cfg.huber_delta, cfg.max_grad_norm, weights)
+            replay.update_priorities(idx, self._fast.td_errors)
+            return self._after_update(loss, q_mean)
+        assert self.optimizer is not None, "refused in __init__ for gradient-free models"
+        t = torch.from_numpy
+        targets = double_dqn_targets(self.model, self.target, t(rewards), t(next_obs), t(dones),
+                                     t(cfg.gamma ** steps))
+        q = self.model(t(obs)).gather(1, t(actions).unsqueeze(1)).squeeze(1)
+        losses = F.huber_loss(q, targets, delta=cfg.huber_delta, reduction="none")
+        loss_t = (losses * t(weights)).mean()
+        self._gradient_step(loss_t)
+        replay.update_priorities(idx, (q - targets).detach().numpy())
+        return self._after_update(float(loss_t.detach()), float(q.detach().mean()))
+
+    def _gradient_step(self, loss_t: torch.Tensor) -> None:
+        """Backward, clip the gradient norm, one optimizer step."""
+        assert self.optimizer is not None
+        self.optimizer.zero_grad(set_to_none=True)
+        loss_t.backward()
+        nn.utils.clip_grad_norm_(self.model.parameters(), self.config.max_grad_norm,
+                                 foreach=True)
+        self.optimizer.step()
 
     def _after_update(self, loss: float, q_mean: float) -> dict[str, float]:
         self.updates += 1

@@ -205,12 +205,16 @@ class FastNavHDUpdate:
     def loss_and_gradient(
         self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
         dones: np.ndarray, gamma: float | np.ndarray, delta: float,
+        weights: np.ndarray | None = None,
     ) -> tuple[float, float]:
         """The Huber loss of equation (6) on Double DQN targets and its gradient, unclipped, in
         `gradients()`; returns (loss, mean Q of the taken actions). Changes no parameter.
 
         `gamma` discounts the bootstrap: one scalar, or one per sample [B] (gamma^m of n-step
-        transitions, navhd.learn.nstep)."""
+        transitions, navhd.learn.nstep). `weights` [B] (prioritized replay's importance-sampling
+        weights, navhd.learn.per) scale each sample's loss and so its gradient:
+        L = sum_i w_i huber(q_i - y_i) / B; None is L's unweighted mean, as before.
+        The TD errors q - y [B] are left in `td_errors`."""
         B, b, C = self._online_arrays()
         n_batch, d = len(actions), self.d
         w = self._work.get(n_batch)
@@ -244,9 +248,17 @@ class FastNavHDUpdate:
         y = np.add(next_q, rewards, out=next_q)  # equation (5): r + gamma (1 - done) Q'
         q = q_all[rows, actions]
         diff = q - y
+        self.td_errors = diff
         clipped = np.minimum(np.maximum(diff, -delta), delta)
-        # Huber: 0.5 d^2 inside delta, linear outside; = clipped (diff - clipped / 2) either way
-        loss_sum = float(np.dot(clipped, diff)) - 0.5 * float(np.dot(clipped, clipped))
+        if weights is not None:  # each sample's loss, and its derivative, times its weight
+            diff = diff * weights
+            clipped_w = clipped * weights
+            # sum_i w_i clipped_i (diff_i - clipped_i / 2)
+            loss_sum = float(np.dot(clipped, diff)) - 0.5 * float(np.dot(clipped_w, clipped))
+            clipped = clipped_w
+        else:
+            # Huber: 0.5 d^2 inside delta, linear outside; = clipped (diff - clipped / 2)
+            loss_sum = float(np.dot(clipped, diff)) - 0.5 * float(np.dot(clipped, clipped))
 
         # The Huber derivative, halved (see the module docstring), and a row -sum(G): with
         # the rows sin(b) of S and cos(b) of cos, the products below give
@@ -273,9 +285,11 @@ class FastNavHDUpdate:
     def __call__(
         self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
         dones: np.ndarray, gamma: float | np.ndarray, delta: float, max_grad_norm: float,
+        weights: np.ndarray | None = None,
     ) -> tuple[float, float]:
         """Update the model in place; returns (Huber loss, mean Q of the taken actions)."""
-        result = self.loss_and_gradient(obs, actions, rewards, next_obs, dones, gamma, delta)
+        result = self.loss_and_gradient(obs, actions, rewards, next_obs, dones, gamma, delta,
+                                        weights)
         grad = self._grad
         norm = math.sqrt(float(np.dot(grad, grad)))
         if norm > max_grad_norm:  # as clip_grad_norm_: scale by max / (norm + 1e-6)
