@@ -12,7 +12,9 @@ refused, since nothing says which of them continue which.
 
 With `per_alpha` > 0 the replay is prioritized (navhd.learn.per): batches are drawn by
 |TD error|^alpha, each sample's loss is scaled by its importance-sampling weight (beta annealed
-to 1), and the sampled rows' priorities are set from the update's TD errors.
+to 1), and the sampled rows' priorities are set from the update's TD errors. With
+`progress_reward` > 0, `train_loop` adds that much per metre travelled to every stored reward
+(the episodes' reported rewards stay the env's own).
 """
 from __future__ import annotations
 
@@ -87,6 +89,10 @@ class DQNConfig:
     """Prioritized replay: the episode at which beta reaches 1 (0: beta is 1 from the start)."""
     per_eps: float = 1e-3
     """Prioritized replay: added to |TD error|, so that no transition's priority is 0."""
+    progress_reward: float = 0.0
+    """Reward added per metre travelled to each transition `train_loop` stores (the robot's
+    path in that step, from the env's info["distance"]). 0 is the paper's reward. Episode
+    rewards in the logs and every evaluation stay the env's own."""
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> DQNConfig:
@@ -392,7 +398,8 @@ def train_loop(
         max_env_steps: stop once trainer.env_steps reaches this (for benchmarks).
     """
     cfg = trainer.config
-    stepper = VectorStepper(env, seed=seed, history=getattr(trainer.model, "history", 1))
+    stepper = VectorStepper(env, seed=seed, history=getattr(trainer.model, "history", 1),
+                            track_progress=cfg.progress_reward != 0.0)
     trainer.new_streams(stepper.num_envs)
     all_envs = np.arange(stepper.num_envs)
     next_eval = (trainer.episodes // eval_every + 1) * eval_every if eval_every else None
@@ -403,7 +410,11 @@ def train_loop(
            and time.perf_counter() < t_end):
         result = stepper.step(trainer.act(stepper.obs))
         envs = all_envs if result.valid.all() else np.flatnonzero(result.valid)
-        trainer.observe(result.transitions, validate=False, envs=envs)
+        transitions = result.transitions
+        if result.progress is not None:  # progress_reward: the stored rewards only
+            shaped = transitions.rewards + np.float32(cfg.progress_reward) * result.progress
+            transitions = transitions._replace(rewards=shaped.astype(np.float32))
+        trainer.observe(transitions, validate=False, envs=envs)
         trainer.env_steps += len(result.transitions.actions)  # the valid rows
         vector_steps += 1
         for stats in result.finished:

@@ -28,13 +28,16 @@ class StepResult(NamedTuple):
 
     valid [E]: rows that are real transitions (under NEXT_STEP autoreset the step after an
     episode's end only resets, and must not be learned from); transitions: the valid rows only;
-    finished / finished_envs: stats of the episodes that ended and the envs they ended in.
+    finished / finished_envs: stats of the episodes that ended and the envs they ended in;
+    progress: with `track_progress`, the metres travelled in each valid row's step (from
+    info["distance"]), else None.
     """
 
     valid: np.ndarray
     transitions: TransitionArrays
     finished: list[EpisodeStats]
     finished_envs: list[int]
+    progress: np.ndarray | None = None
 
 
 def _info_at(info: dict, key: str, i: int, default: float = 0.0) -> float:
@@ -53,11 +56,14 @@ class VectorStepper:
         env: a gymnasium vector env (NEXT_STEP or SAME_STEP autoreset).
         seed: seeds the first reset.
         history: frames per observation (FrameStacker), 1 for every model but navhd-perm.
+        track_progress: give each step's distance travelled in `StepResult.progress` (the env
+            must report the episode's distance so far in info["distance"] at every step).
 
     `info["distance"]` is read at an episode's last step as the distance travelled in it.
     """
 
-    def __init__(self, env: Any, seed: int, history: int = 1) -> None:
+    def __init__(self, env: Any, seed: int, history: int = 1,
+                 track_progress: bool = False) -> None:
         from gymnasium.vector import AutoresetMode
 
         self.env = env
@@ -67,8 +73,13 @@ class VectorStepper:
         if AutoresetMode(mode) == AutoresetMode.DISABLED:
             raise ValueError("VectorStepper needs an autoresetting vector env")
         self.stacker = FrameStacker(history)
-        obs, _ = env.reset(seed=seed)
+        obs, info = env.reset(seed=seed)
         self.obs = self.stacker.reset(np.asarray(obs, dtype=np.float32))
+        self.track_progress = track_progress
+        if track_progress:  # the distance so far of each env's episode, before the next step
+            self._distance = np.zeros(self.num_envs, dtype=np.float64)
+            if "distance" in info:
+                self._distance[:] = info["distance"]
         self.fresh = np.ones(self.num_envs, dtype=bool)  # rows of obs that start an episode
         self._resetting = np.zeros(self.num_envs, dtype=bool)
         self._ret = np.zeros(self.num_envs, dtype=np.float64)
@@ -116,6 +127,7 @@ class VectorStepper:
                 )
             )
             self._ret[i], self._len[i] = 0.0, 0
+        progress = self._progress(info, end_info, done, valid) if self.track_progress else None
         actions = np.asarray(actions, np.int64)
         if valid.all():  # the common step: no copies
             transitions = TransitionArrays(
@@ -130,4 +142,18 @@ class VectorStepper:
                 terminated[valid],
                 truncated[valid],
             )
-        return StepResult(valid, transitions, finished, ended)
+        return StepResult(valid, transitions, finished, ended, progress)
+
+    def _progress(self, info: dict, end_info: dict, done: np.ndarray,
+                  valid: np.ndarray) -> np.ndarray:
+        """Metres travelled in this step by each valid row: the change of info["distance"]
+        (at an episode's end under SAME_STEP autoreset, of the final info's)."""
+        if "distance" not in info:
+            raise ValueError("track_progress needs an env that reports info['distance']")
+        now = np.asarray(info["distance"], np.float64)
+        after = now.copy()
+        for i in np.flatnonzero(done).tolist():
+            after[i] = _info_at(end_info, "distance", i, after[i])
+        progress = after - self._distance
+        self._distance = now.copy()  # a reset row's is its new episode's (0)
+        return progress[valid]
