@@ -186,7 +186,101 @@ def measure_adapt(inputs: np.ndarray) -> dict:
     }
 
 
+EARLY_EXIT_MODELS = ("/tmp/et/adv16-s0/model.pt", "/tmp/et/adv16-s1/model.pt")
+EE_FRAMES = 4000
+
+
+def early_exit_plans(path: Path, frames: int = EE_FRAMES) -> tuple[dict, np.ndarray, object]:
+    """Both rules fitted as `navhd export --early-exit` fits them (calibration frames seed
+    7919, the cheapest checkpoint set within +3% worst case), and the held-out frames (seed 0)
+    in the firmware's Q15."""
+    import torch
+    from navhd_sim.rollouts import simulated_ranges
+
+    from navhd.checkpoint import load_checkpoint
+    from navhd.export import early_exit as ee
+    from navhd.export import fixed_point as fp
+    from navhd.export.exporter import max_ranges_from_layout, navhd_parameters, plain_model
+
+    torch.set_num_threads(1)
+    ckpt = load_checkpoint(path)
+    model = plain_model(ckpt.build_model().eval())
+    B, b, C = navhd_parameters(model)
+    max_range = max_ranges_from_layout(ckpt.layout, B.shape[1])
+    probe = fp.quantize_navhd(B, b, C, max_range)
+    calib = fp.observe_q15(simulated_ranges(model, ckpt.layout, frames, 7919), probe)
+    held_m = simulated_ranges(model, ckpt.layout, frames, 0)
+    plans = {}
+    for rule in ("stat", "exact"):
+        def quantize(dims, feedback=ee.FEEDBACK[rule]):
+            return fp.quantize_navhd(B, b, C, max_range, calibration_q15=calib,
+                                     checkpoints=dims, feedback=feedback)
+        plans[rule] = ee.fit(quantize, calib, rule)
+    return plans, fp.observe_q15(held_m, probe), (model, held_m, max_range)
+
+
+def count_early_exit(blob: bytes, inputs: np.ndarray) -> np.ndarray:
+    """navhd_infer's instructions per input for this blob, in the bench image under unicorn,
+    each answer checked against fixed_point.infer_early bit for bit."""
+    from navhd.export import fixed_point as fp
+    from navhd.export.thumbcount import ThumbRunner
+
+    model = fp.from_blob(blob)
+    runner = ThumbRunner(BUILD / "bench_navhd.elf")
+    m_addr, s_addr, i_addr, a_addr, b_addr = (0x20010000, 0x20010100, 0x20010200, 0x20010300,
+                                              0x20012000)
+    runner.uc.mem_write(b_addr, blob)
+    if runner.call_args("navhd_model_parse", (m_addr, b_addr, len(blob))) != 0:
+        raise RuntimeError("bench_navhd refused the early-exit blob")
+    want_s, want_a, _ = fp.infer_early(model, inputs)
+    counts = []
+    for s, ws, wa in zip(inputs, want_s, want_a, strict=True):
+        runner.uc.mem_write(i_addr, s.astype("<i2").tobytes())
+        c = runner.call("navhd_infer", (m_addr, i_addr, 8, s_addr), stack_args=(4, a_addr))
+        got = np.frombuffer(bytes(runner.uc.mem_read(s_addr, 16)), dtype="<i4")
+        if c.result != 0 or not np.array_equal(got, ws) or runner.uc.mem_read(a_addr, 1)[0] != wa:
+            raise RuntimeError("the ARM early-exit answer differs from the reference")
+        counts.append(c.instructions)
+    return np.array(counts)
+
+
+def measure_early_exit(path: Path) -> dict:
+    """Exact unicorn counts over the held-out frames for both rules, with agreement against the
+    full fixed-point argmax of the same blob."""
+    from navhd.export import fixed_point as fp
+    from navhd.export.exporter import agreement
+
+    plans, held, (model, held_m, max_range) = early_exit_plans(path)
+    out = {"checkpoint": str(path), "frames": len(held)}
+    for rule, plan in plans.items():
+        blob = fp.to_blob(plan.model)
+        counts = count_early_exit(blob, held)
+        _, actions, dims = fp.infer_early(plan.model, held)
+        full = fp.infer(plan.model, held)[1]
+        out[rule] = {
+            "checkpoints": list(plan.dims), "z": plan.z, "blob_bytes": len(blob),
+            "instructions_mean": float(counts.mean()), "instructions_max": int(counts.max()),
+            "instructions_min": int(counts.min()),
+            "agreement_with_full_fixed": float(np.mean(actions == full)),
+            "dims_mean": float(dims.mean()),
+            "stops": {str(m): float(np.mean(dims == m)) for m in sorted(set(dims.tolist()))},
+            "full_fixed_vs_float": agreement(model, plan.model, held_m, max_range)[0],
+            "calibration": plan.calibration,
+        }
+        print(f"  {rule}: checkpoints {plan.dims} mean {counts.mean():.0f} max {counts.max()} "
+              f"agreement {out[rule]['agreement_with_full_fixed']:.4f} dims "
+              f"{dims.mean():.1f}", flush=True)
+    return out
+
+
 def main() -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--early-exit", nargs="*", default=None, metavar="MODEL",
+                        help="checkpoints to measure early exit on (default: the adv16 models "
+                             "in /tmp/et where present); none: skip")
+    args = parser.parse_args()
     subprocess.run([str(REPO / "scripts" / "firmware.sh"), "build"], check=True,
                    stdout=subprocess.DEVNULL)
     rng = np.random.default_rng(SEED)
@@ -249,10 +343,21 @@ def main() -> int:
           f"{learning['learner_ram_bytes']} B (navhd_adapt_t, static); "
           f"{learning['updates_checked_against_reference']} updates equal the reference")
     print("checks:", ", ".join(f"{k}={v}" for k, v in checks.items()))
+    early = {}
+    paths = args.early_exit if args.early_exit is not None else [
+        p for p in EARLY_EXIT_MODELS if Path(p).is_file()]
+    if paths:
+        from multiprocessing import Pool
+
+        print(f"bench_firmware: early exit on {', '.join(map(str, paths))} ...", flush=True)
+        with Pool(min(2, len(paths))) as pool:  # the machine's two cores
+            for path, result in zip(paths, pool.map(measure_early_exit, map(Path, paths)),
+                                    strict=True):
+                early[str(path)] = result
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         "models": models, "ratios_to_navhd": ratios, "image_nrf52833": image,
-        "on_board_learning": learning,
+        "on_board_learning": learning, "early_exit": early,
         "targets": TARGETS, "checks": checks, "paper_table_iv": PAPER_TABLE_IV,
         "cpu_hz": CPU_HZ, "board_power_w": BOARD_POWER_W, "inputs_seed": SEED,
     }, indent=2) + "\n")

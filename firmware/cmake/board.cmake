@@ -53,6 +53,11 @@ navhd_image(navhd_fw
     SOURCES boards/common/main.c ${NAVHD_BOARD_SOURCES} ${NAVHD_SUPPORT}
     KERNELS ${NAVHD_KERNELS} DEFINES NAVHD_WIRE_DEVICE=1)
 
+# The same application without on-board learning (its flash is measured beside the full one).
+navhd_image(navhd_fw_lite
+    SOURCES boards/common/main.c ${NAVHD_BOARD_SOURCES} ${NAVHD_SUPPORT}
+    KERNELS ${NAVHD_KERNELS} DEFINES NAVHD_WIRE_DEVICE=1 NAVHD_WITH_ADAPT=0)
+
 # Bench images: same startup, linker script and flags for every model (Table IV harness).
 navhd_image(bench_navhd SOURCES bench/bench_main.c src/model.c src/crc32.c src/infer.c
     KERNELS ${NAVHD_KERNELS} DEFINES NAVHD_BENCH_NAVHD=1)

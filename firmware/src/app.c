@@ -5,6 +5,10 @@
 #include "navhd/crc32.h"
 #include "navhd/hal.h"
 
+/* On-board learning is a build option (NAVHD_WITH_ADAPT, app.h): without it an AdaptCommand is
+ * refused as any unknown frame and the learner's code is left out of the image. */
+#define ADAPTING(ad) (NAVHD_WITH_ADAPT && (ad)->active)
+
 static void send(navhd_app_t *app, uint8_t type)
 {
     size_t len = 0;
@@ -94,7 +98,7 @@ navhd_status_t navhd_app_decide(navhd_app_t *app, const navhd_range_array_t *ran
     uint8_t best = 0;
     navhd_adapt_t *ad = &app->adapt;
     uint32_t c0 = hal_cycles();
-    navhd_status_t st = ad->active
+    navhd_status_t st = ADAPTING(ad)
                             ? navhd_infer_keep(m, s, scores, &best, navhd_adapt_next_h(ad))
                             : navhd_infer(m, s, m->d, scores, m->k, &best);
     app->last_cycles = hal_cycles() - c0;
@@ -108,11 +112,12 @@ navhd_status_t navhd_app_decide(navhd_app_t *app, const navhd_range_array_t *ran
     }
     action->action = best;
     action->reason = NAVHD_ACTION_REASON_GREEDY;
-    if (ad->active) navhd_adapt_decided(ad, ranges->header.sec, ranges->header.nanosec, scores,
-                                        best);
+    if (ADAPTING(ad)) navhd_adapt_decided(ad, ranges->header.sec, ranges->header.nanosec, scores,
+                                          best);
     return NAVHD_OK;
 }
 
+#if NAVHD_WITH_ADAPT
 /* The answer to an AdaptCommand, and the news of an automatic rollback. */
 static void send_adapt_status(navhd_app_t *app)
 {
@@ -131,6 +136,7 @@ static void send_adapt_status(navhd_app_t *app)
     c->rolled_back = ad->rolled_back;
     send(app, NAVHD_MSG_ADAPT_COMMAND);
 }
+#endif
 
 static void act_on(navhd_app_t *app, const navhd_range_array_t *ranges)
 {
@@ -148,8 +154,10 @@ static void act_on(navhd_app_t *app, const navhd_range_array_t *ranges)
     app->tx.action = action;
     send(app, NAVHD_MSG_ACTION);
     /* Learning after the Action is out: it never delays a decision or a fail-safe STOP. */
+#if NAVHD_WITH_ADAPT
     if (st == NAVHD_OK && navhd_adapt_observe(&app->adapt, &app->model, app->last_min_mm))
         send_adapt_status(app);
+#endif
 }
 
 static void reject_update(navhd_app_t *app)
@@ -199,7 +207,7 @@ static void on_chunk(navhd_app_t *app, const navhd_model_chunk_t *c)
     }
     /* The swap: the loop is single-threaded, so between two frames the model is either the old
      * one or the new one, never half of each. The old RAM slot becomes the next spare. */
-    navhd_adapt_forget(&app->adapt); /* the new model's own C runs */
+    if (NAVHD_WITH_ADAPT) navhd_adapt_forget(&app->adapt); /* the new model's own C runs */
     app->model = candidate;
     app->model_blob = slot;
     send_hello(app);
@@ -225,7 +233,7 @@ static void on_host_action(navhd_app_t *app, const navhd_action_t *a)
     if (app->drive != NAVHD_DRIVE_MODE_HOST) {
         /* on-board mode: the model drives, host Actions are not obeyed; while it learns from
          * labels, a commanded one is a label for the decision it names (its stamp) */
-        if (!((app->adapt.cfg.mode & NAVHD_ADAPT_IMITATION) && app->adapt.active &&
+        if (!((app->adapt.cfg.mode & NAVHD_ADAPT_IMITATION) && ADAPTING(&app->adapt) &&
               a->reason == NAVHD_ACTION_REASON_COMMANDED &&
               a->source != NAVHD_ACTION_SOURCE_FIRMWARE))
             app->refused++;
@@ -257,6 +265,7 @@ static void on_drive_mode(navhd_app_t *app, uint8_t mode)
     send(app, NAVHD_MSG_DRIVE_MODE);
 }
 
+#if NAVHD_WITH_ADAPT
 static void on_adapt(navhd_app_t *app, const navhd_adapt_command_t *c)
 {
     navhd_adapt_t *ad = &app->adapt;
@@ -300,6 +309,7 @@ static void send_read_chunk(navhd_app_t *app)
     app->reading = app->read_offset < app->read_total;
     send(app, NAVHD_MSG_MODEL_CHUNK);
 }
+#endif
 
 static void on_frame(navhd_app_t *app)
 {
@@ -318,7 +328,9 @@ static void on_frame(navhd_app_t *app)
     case NAVHD_MSG_ACTION: on_host_action(app, &app->rx.action); break;
     case NAVHD_MSG_DRIVE_MODE: on_drive_mode(app, app->rx.drive_mode.mode); break;
     case NAVHD_MSG_MODEL_CHUNK: on_chunk(app, &app->rx.model_chunk); break;
+#if NAVHD_WITH_ADAPT
     case NAVHD_MSG_ADAPT_COMMAND: on_adapt(app, &app->rx.adapt_command); break;
+#endif
     case NAVHD_MSG_HELLO: send_hello(app); break;
     default: app->refused++; break; /* Telemetry is ours to send, not to receive */
     }
@@ -388,7 +400,9 @@ void navhd_app_poll(navhd_app_t *app)
         navhd_status_t st = navhd_frame_feed(&app->dec, byte, &app->rx);
         if (st == NAVHD_OK) on_frame(app);
     }
+#if NAVHD_WITH_ADAPT
     if (app->reading) send_read_chunk(app);
+#endif
     uint32_t now = hal_millis();
     if (!app->host_driven && hal_has_sensors() &&
         now - app->last_sample_ms >= NAVHD_SAMPLE_PERIOD_MS) {

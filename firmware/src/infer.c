@@ -229,9 +229,11 @@ __attribute__((always_inline)) static inline int early_stop4(const uint32_t *acc
     return 1;
 }
 
-/* The SMLAD path of an early-exit model: encode and sum one stretch [done, to) at a time (h
- * reused from its start), the coarse sums shifted at fine_start, a checkpoint's test after its
- * stretch. */
+/* The SMLAD path of an early-exit model: encode and sum one stretch [done, checkpoint) at a
+ * time (h reused from its start; the coarse sums shifted if fine_start comes first), the
+ * checkpoint's test after it; after the last checkpoint the rest as the full path runs it, in
+ * one encoder call and navhd_m4_score (the fine part's shift inside), the prefix's sums folded
+ * into its K: K' = K - (prefix << fine_shift), so its scores are the whole sums' (mod 2^32). */
 NAVHD_NO_SPLIT navhd_status_t navhd_infer_early(const navhd_model_t *m, const int16_t *s_q15,
                                                 int32_t *scores, uint8_t *action,
                                                 uint16_t *dims)
@@ -247,9 +249,9 @@ NAVHD_NO_SPLIT navhd_status_t navhd_infer_early(const navhd_model_t *m, const in
     const unsigned n = m->n, fine = m->fine_start, count = m->ee_count;
     uint32_t acc[4];
     acc[0] = acc[1] = acc[2] = 0; /* (an initializer is a memset call at -Os) */
-    unsigned done = 0, cp = 0;
-    for (;;) {
-        const unsigned end = cp < count ? m->ee_dims[cp] : n;
+    unsigned done = 0;
+    for (unsigned cp = 0; cp < count; ++cp) {
+        const unsigned end = m->ee_dims[cp];
         do { /* up to the fine part's start first, if it comes before end */
             const unsigned to = done < fine && fine < end ? fine : end, len = to - done;
             args[4] = 2u * len; /* bytes of h */
@@ -264,7 +266,6 @@ NAVHD_NO_SPLIT navhd_status_t navhd_infer_early(const navhd_model_t *m, const in
                 acc[2] <<= m->fine_shift;
             }
         } while (done < end);
-        if (cp == count) break;
         acc[3] = 0u - acc[0] - acc[1] - acc[2];
         if (early_stop4(acc, rec, action)) {
             early_scores(m, acc, done < fine ? m->fine_shift : 0u, scores);
@@ -272,10 +273,17 @@ NAVHD_NO_SPLIT navhd_status_t navhd_infer_early(const navhd_model_t *m, const in
             return NAVHD_OK;
         }
         rec += 4u + 16u;
-        ++cp;
     }
-    /* (fine_start = 0: no coarse part, so the shift it skipped had nothing to shift) */
-    early_scores(m, acc, 0u, scores); /* the full sums: the same as the full path's scores */
+    const unsigned sc = done < fine ? m->fine_shift : 0u, len = n - done;
+    const int32_t k_rest[3] = {(int32_t)((uint32_t)m->k_q[0] - (acc[0] << sc)),
+                               (int32_t)((uint32_t)m->k_q[1] - (acc[1] << sc)),
+                               (int32_t)((uint32_t)m->k_q[2] - (acc[2] << sc))};
+    args[4] = 2u * len;
+    navhd_m4_encode((const uint32_t *)(const void *)m->b_q + 4u * done, m->b_phase + done, h,
+                    args);
+    navhd_m4_score(h, h + (done < fine ? fine - done : 0u) / 2u,
+                   (const uint32_t *)(const void *)m->c_q + 3u * (done / 4u), scores,
+                   h + len / 2u, m->fine_shift, k_rest);
     if (dims != NULL) *dims = (uint16_t)n;
     return argmax(scores, 4, action);
 }

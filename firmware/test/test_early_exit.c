@@ -9,6 +9,7 @@
 #include <cmocka.h>
 
 #include "golden/infer_vectors.h"
+#include "navhd/adapt.h"
 #include "navhd/crc32.h"
 #include "navhd/model.h"
 
@@ -143,6 +144,32 @@ static void test_bad_sections_refused(void **state)
     assert_int_equal(navhd_model_parse(&m, blob, resealed(EE_AT + 8u)), NAVHD_ERR_BAD_MODEL);
 }
 
+/* On-board learning changes C, to which the tables were fitted: while C is adapted the model
+ * runs the full path, a rollback brings the checkpoints back, and the READ snapshot is a
+ * format 2 blob of the adapted C. */
+static void test_learning_runs_the_full_path(void **state)
+{
+    (void)state;
+    static navhd_adapt_t ad;
+    static uint8_t snap[sizeof golden_early_shipped_blob] __attribute__((aligned(4)));
+    navhd_model_t m = parse_or_fail(golden_early_shipped_blob, sizeof golden_early_shipped_blob);
+    const navhd_adapt_config_t cfg = {NAVHD_ADAPT_IMITATION, 16, 2, 300u, -20 * 256};
+    assert_int_equal(navhd_adapt_start(&ad, &m, &cfg), NAVHD_OK);
+    assert_int_equal(m.ee_count, 0);
+    int32_t got[4];
+    uint8_t a;
+    assert_int_equal(navhd_infer(&m, golden_early_shipped_input, 8, got, 4, &a), NAVHD_OK);
+    assert_memory_equal(got, golden_early_shipped_full_scores, sizeof got);
+    const size_t len = navhd_blob_size(256, 8, 4);
+    assert_int_equal(navhd_adapt_snapshot(&m, golden_early_shipped_blob, len, snap), NAVHD_OK);
+    navhd_model_t back = parse_or_fail(snap, len);
+    assert_int_equal(back.ee_count, 0);
+    navhd_adapt_rollback(&ad, &m);
+    assert_int_equal(m.ee_count, 2);
+    assert_int_equal(navhd_infer(&m, golden_early_shipped_input, 8, got, 4, &a), NAVHD_OK);
+    assert_memory_equal(got, golden_early_shipped_scores, sizeof got);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -150,6 +177,7 @@ int main(void)
         cmocka_unit_test(test_generic_shape_portable),
         cmocka_unit_test(test_no_checkpoint_is_the_full_path),
         cmocka_unit_test(test_bad_sections_refused),
+        cmocka_unit_test(test_learning_runs_the_full_path),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

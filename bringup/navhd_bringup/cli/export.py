@@ -4,8 +4,10 @@ Writes navhd_model_blob.h (link into the firmware: firmware/models/), navhd_mode
 the serial link in ModelChunk frames), export_report.json and, signed with the workspace's key
 (or --sign-key), navhd_model.bin.sig: the detached Ed25519 signature (navhd.security.signing,
 format FIXED_POINT, the blob's model version) that a bridge with `trusted_keys` requires.
-Prints the report. Exits 1 when the fixed-point model agrees with the float one on fewer than
-99% of held-out observations, 2 on an unusable checkpoint or signing key.
+--early-exit exact|stat [--checkpoints 32,48] writes a format 3 blob with early-exit
+checkpoints (navhd.export.early_exit). Prints the report. Exits 1 when the fixed-point model
+agrees with the float one on fewer than 99% of held-out observations, 2 on an unusable
+checkpoint or signing key.
 """
 from __future__ import annotations
 
@@ -26,6 +28,13 @@ def default_signing_key() -> Path:
     return keys_dir() / SIGNING_KEY_NAME
 
 
+def _checkpoints(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not a list of dimensions: {text!r}") from exc
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", type=Path, required=True, help="checkpoint, e.g. RUN/model.pt")
     parser.add_argument("--out", type=Path, required=True, help="folder for header and blob")
@@ -34,6 +43,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--observations", type=int, default=4000,
                         help="held-out simulator frames for the agreement check")
     parser.add_argument("--seed", type=int, default=0, help="seed of the held-out rollouts")
+    parser.add_argument("--early-exit", choices=("none", "exact", "stat"), default="none",
+                        help="blob format 3 with early-exit checkpoints: the exact rule (always "
+                             "the full sum's action) or the statistical one (thresholds fitted "
+                             "on the calibration frames only, >= 99.8%% agreement there); "
+                             "default "
+                             "none (format 2, the full path)")
+    parser.add_argument("--checkpoints", type=_checkpoints, default=None, metavar="M,M",
+                        help="early-exit checkpoints in dimensions (multiples of 4), default: "
+                             "the cheapest set on the calibration frames within +3%% worst case")
     sign = parser.add_mutually_exclusive_group()
     sign.add_argument("--sign-key", type=Path, default=None,
                       help="Ed25519 private key that signs the blob (writes "
@@ -63,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         report = export_checkpoint(args.model, args.out, version=args.version,
                                    frames=simulated_ranges,
-                                   observations=args.observations, seed=args.seed)
+                                   observations=args.observations, seed=args.seed,
+                                   early_exit=args.early_exit, checkpoints=args.checkpoints)
     except (CheckpointError, ValueError, OSError) as exc:
         print(f"navhd export: {exc}", file=sys.stderr)
         return 2

@@ -28,6 +28,12 @@
 #include <stdint.h>
 
 #include "navhd/adapt.h"
+
+/** 1 (default): on-board learning (AdaptCommand) is built in; 0 leaves it out (the board image
+ *  navhd_fw_lite; flash in firmware/README.md). */
+#ifndef NAVHD_WITH_ADAPT
+#define NAVHD_WITH_ADAPT 1
+#endif
 #include "navhd/frame.h"
 #include "navhd/model.h"
 

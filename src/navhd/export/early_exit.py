@@ -34,29 +34,32 @@ from navhd.export import fixed_point as fp
 
 RULES = {"none": fp.RULE_NONE, "exact": fp.RULE_EXACT, "stat": fp.RULE_STAT}
 TARGET_AGREEMENT = 0.995
-# z is set on the calibration frames only; a little above the target there, since the held-out
-# agreement of a z set at exactly 99.5% came out at 99.2-99.6% (adv16 seeds 0 and 1)
-CALIBRATION_TARGET = 0.997
+# z is set on the calibration frames only; above the target there, since the held-out agreement
+# of a z set at 99.5% came out at 99.2-99.6%, and at 99.7% at 99.45-99.7% (adv16 seeds 0, 1)
+CALIBRATION_TARGET = 0.998
 # error feedback per rule (fixed_point.quantize_navhd): the exact rule needs faithful prefixes
 FEEDBACK = {"exact": "stretch", "stat": "global"}
 CANDIDATES = (16, 32, 48, 64, 96, 128)
 MAX_CHECKPOINTS = 2
 Z_GRID = np.concatenate([np.arange(0.0, 3.0, 0.02), np.arange(3.0, 12.0, 0.1)])
-# navhd_infer instructions under unicorn (nrf52833 bench image, d = 8, k = 4): the full path, and
-# for an early-exit model FIXED + PER_DIM x dimensions summed + PER_CHECKPOINT x checkpoints
-# tested (bench/bench_firmware.py measures the real counts; these only rank checkpoint sets).
+# navhd_infer instructions under unicorn (nrf52833 bench image, d = 8, k = 4; measured by
+# bench/bench_firmware.py, 2026-12-16): the full path; an early-exit model's stop after m
+# dimensions costs STOP_FIXED + PER_DIM m + PER_CHECKPOINT x checkpoints tested, its full sum
+# FULL_PATH + EE_FULL_EXTRA + PER_CHECKPOINT x checkpoints (these only rank checkpoint sets).
 FULL_PATH = 5267
 PER_DIM = 19.75
-FIXED = 208.0
-PER_CHECKPOINT = 103.0
+STOP_FIXED = 182.0
+PER_CHECKPOINT = 107.0
+EE_FULL_EXTRA = 38.0
 WORST_FACTOR = 1.03
 INT32_MIN = -(2**31)
 
 
 def estimate(dims: np.ndarray, tested: np.ndarray, n: int) -> np.ndarray:
     """Instructions per frame by the cost model (no checkpoint: the full path)."""
-    return np.where(tested == 0, FULL_PATH * n / 256,
-                    FIXED + PER_DIM * dims + PER_CHECKPOINT * tested)
+    full = FULL_PATH * n / 256 + np.where(tested == 0, 0.0, EE_FULL_EXTRA)
+    return np.where(dims == n, full + PER_CHECKPOINT * tested,
+                    STOP_FIXED + PER_DIM * dims + PER_CHECKPOINT * tested)
 
 
 def full_k(model: fp.FixedPointNavHD) -> np.ndarray:
@@ -155,7 +158,7 @@ def subsets(n: int, candidates: tuple[int, ...] = CANDIDATES,
             max_checkpoints: int = MAX_CHECKPOINTS) -> list[tuple[int, ...]]:
     """Checkpoint sets to try: up to max_checkpoints of the candidates below n, within the
     worst-case budget (the empty set, the full path, included)."""
-    budget = int((WORST_FACTOR - 1) * FULL_PATH // PER_CHECKPOINT)
+    budget = int(((WORST_FACTOR - 1) * FULL_PATH - EE_FULL_EXTRA) // PER_CHECKPOINT)
     pts = [m for m in candidates if 0 < m < n and m % 4 == 0]
     return [s for r in range(min(max_checkpoints, budget, fp.EE_MAX) + 1)
             for s in itertools.combinations(pts, r)]
