@@ -296,6 +296,8 @@ def main() -> int:
     frames, edges = call_graph(BUILD / "CMakeFiles" / "navhd_fw.dir")
     image["stack_static"] = worst_stack("main", frames, edges)
     image["ram"] = image["data"] + image["bss"] + image["stack_static"]
+    # the same application built without on-board learning (NAVHD_WITH_ADAPT=0)
+    image["without_learning"] = memory(BUILD / "navhd_fw_lite.elf")
     nav = models["navhd"]
     ratios = {
         name: {
@@ -334,7 +336,8 @@ def main() -> int:
     print()
     print(f"nrf52833 firmware image: flash {image['flash']} B (target <= "
           f"{TARGETS['image_flash_bytes']}), RAM {image['ram']} B (data {image['data']} + bss "
-          f"{image['bss']} + stack {image['stack_static']})")
+          f"{image['bss']} + stack {image['stack_static']}); without on-board learning "
+          f"(navhd_fw_lite) flash {image['without_learning']['flash']} B")
     print(f"on-board learning: one update of C {learning['update_instructions_mean']:.0f} "
           f"instructions (min {learning['update_instructions_min']}, max "
           f"{learning['update_instructions_max']}; <= "

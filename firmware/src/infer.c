@@ -128,6 +128,7 @@ void navhd_m4_score(const uint32_t *h_pairs, const uint32_t *h_fine, const uint3
                     const int32_t k_q[3]);
 void navhd_m4_score_part(const uint32_t *h_pairs, const uint32_t *h_end,
                          const uint32_t *c_blocks, uint32_t acc[3]);
+int32_t navhd_m4_check(const uint32_t acc[3], const int32_t *rec);
 #else
 /* Not static: reacthd.c runs the same encoder. */
 void navhd_m4_encode(const uint32_t *row, const uint16_t *bp, uint32_t *hp,
@@ -186,6 +187,24 @@ static void navhd_m4_score_part(const uint32_t *hp, const uint32_t *h_end, const
         }
     }
 }
+
+/* A checkpoint's test for k = 4 (model.h; early_stop for any k): acc_3 = -(the others),
+ * u = acc - o, the leader L = argmax u (first on ties) if u_L - u_b > T[L][b] for every b,
+ * else -1. */
+static int32_t navhd_m4_check(const uint32_t acc[3], const int32_t *rec)
+{
+    const uint32_t a3 = 0u - acc[0] - acc[1] - acc[2];
+    const uint32_t u[4] = {acc[0] - (uint32_t)rec[0], acc[1] - (uint32_t)rec[1],
+                           acc[2] - (uint32_t)rec[2], a3 - (uint32_t)rec[3]};
+    unsigned best = 0;
+    for (unsigned a = 1; a < 4u; ++a) {
+        if ((int32_t)u[a] > (int32_t)u[best]) best = a;
+    }
+    for (unsigned b = 0; b < 4u; ++b) {
+        if ((int32_t)(u[best] - u[b]) <= rec[4u + 4u * best + b]) return -1;
+    }
+    return (int32_t)best;
+}
 #endif
 
 /* The SMLAD path into a caller's h buffer; inlined into both callers, so navhd_infer runs the
@@ -210,28 +229,9 @@ _Static_assert(offsetof(navhd_model_t, k) == offsetof(navhd_model_t, d) + 2u &&
                offsetof(navhd_model_t, d) % 4u == 0, "d and k side by side");
 #define NAVHD_DK_8_4 (8u | 4u << 16) /* little-endian */
 
-/* early_stop for k = 4, unrolled (the SMLAD path's checkpoint test, ~30 instructions). */
-__attribute__((always_inline)) static inline int early_stop4(const uint32_t *acc,
-                                                             const int32_t *rec,
-                                                             uint8_t *leader)
-{
-    const uint32_t u0 = acc[0] - (uint32_t)rec[0], u1 = acc[1] - (uint32_t)rec[1],
-                   u2 = acc[2] - (uint32_t)rec[2], u3 = acc[3] - (uint32_t)rec[3];
-    uint32_t ub = u0, best = 0;
-    if ((int32_t)u1 > (int32_t)ub) ub = u1, best = 1;
-    if ((int32_t)u2 > (int32_t)ub) ub = u2, best = 2;
-    if ((int32_t)u3 > (int32_t)ub) ub = u3, best = 3;
-    const int32_t *t = rec + 4u + 4u * best;
-    if ((int32_t)(ub - u0) <= t[0] || (int32_t)(ub - u1) <= t[1] ||
-        (int32_t)(ub - u2) <= t[2] || (int32_t)(ub - u3) <= t[3])
-        return 0;
-    *leader = (uint8_t)best;
-    return 1;
-}
-
 /* The SMLAD path of an early-exit model: encode and sum one stretch [done, checkpoint) at a
- * time (h reused from its start; the coarse sums shifted if fine_start comes first), the
- * checkpoint's test after it; after the last checkpoint the rest as the full path runs it, in
+ * time (h reused from its start; the coarse sums shifted at fine_start, which no checkpoint
+ * passes), the checkpoint's test after it; after the last checkpoint the rest as the full path runs it, in
  * one encoder call and navhd_m4_score (the fine part's shift inside), the prefix's sums folded
  * into its K: K' = K - (prefix << fine_shift), so its scores are the whole sums' (mod 2^32). */
 NAVHD_NO_SPLIT navhd_status_t navhd_infer_early(const navhd_model_t *m, const int16_t *s_q15,
@@ -245,29 +245,29 @@ NAVHD_NO_SPLIT navhd_status_t navhd_infer_early(const navhd_model_t *m, const in
         navhd_pack16(s_q15[4], s_q15[5]), navhd_pack16(s_q15[6], s_q15[7]),
         0, 16u - m->shift, m->shift,
     };
+    if ((args[0] | args[1] | args[2] | args[3]) & 0x80008000u) return NAVHD_ERR_BAD_VALUE;
     const int32_t *rec = m->ee_table;
     const unsigned n = m->n, fine = m->fine_start, count = m->ee_count;
-    uint32_t acc[4];
+    uint32_t acc[3];
     acc[0] = acc[1] = acc[2] = 0; /* (an initializer is a memset call at -Os) */
     unsigned done = 0;
     for (unsigned cp = 0; cp < count; ++cp) {
-        const unsigned end = m->ee_dims[cp];
-        do { /* up to the fine part's start first, if it comes before end */
-            const unsigned to = done < fine && fine < end ? fine : end, len = to - done;
-            args[4] = 2u * len; /* bytes of h */
-            navhd_m4_encode((const uint32_t *)(const void *)m->b_q + 4u * done,
-                            m->b_phase + done, h, args);
-            navhd_m4_score_part(h, h + len / 2u,
-                                (const uint32_t *)(const void *)m->c_q + 3u * (done / 4u), acc);
-            done = to;
-            if (done == fine) {
-                acc[0] <<= m->fine_shift;
-                acc[1] <<= m->fine_shift;
-                acc[2] <<= m->fine_shift;
-            }
-        } while (done < end);
-        acc[3] = 0u - acc[0] - acc[1] - acc[2];
-        if (early_stop4(acc, rec, action)) {
+        /* checkpoints lie in the coarse part or at its end (navhd_model_parse) */
+        const unsigned end = m->ee_dims[cp], len = end - done;
+        args[4] = 2u * len; /* bytes of h */
+        navhd_m4_encode((const uint32_t *)(const void *)m->b_q + 4u * done, m->b_phase + done,
+                        h, args);
+        navhd_m4_score_part(h, h + len / 2u,
+                            (const uint32_t *)(const void *)m->c_q + 3u * (done / 4u), acc);
+        done = end;
+        if (done == fine) {
+            acc[0] <<= m->fine_shift;
+            acc[1] <<= m->fine_shift;
+            acc[2] <<= m->fine_shift;
+        }
+        const int32_t lead = navhd_m4_check(acc, rec);
+        if (lead >= 0) {
+            *action = (uint8_t)lead;
             early_scores(m, acc, done < fine ? m->fine_shift : 0u, scores);
             if (dims != NULL) *dims = (uint16_t)done;
             return NAVHD_OK;
@@ -332,16 +332,18 @@ navhd_status_t navhd_infer(const navhd_model_t *model, const int16_t *s_q15, siz
                            int32_t *scores, size_t k, uint8_t *action)
 {
     if (d != model->d || k != model->k) return NAVHD_ERR_BAD_LENGTH;
+#if NAVHD_HAVE_DSP
+    /* The early-exit test before the input check, where it costs 2 instructions (in
+     * navhd_infer_dsp it cost 8: registers; the load shape_dk saves there pays for them):
+     * navhd_infer_early checks its input packed, 5 instructions instead of this loop's 48. */
+    if (model->ee_count && d == 8u && k == 4u)
+        return navhd_infer_early(model, s_q15, scores, action, NULL);
+#endif
     for (size_t j = 0; j < d; ++j) {
         if (s_q15[j] < 0) return NAVHD_ERR_BAD_VALUE;
     }
 #if NAVHD_HAVE_DSP
-    if (d == 8u && k == 4u) {
-        /* the early-exit test here, where it costs 2 instructions (in navhd_infer_dsp it cost
-         * 8: registers); the one load shape_dk saves there pays for them */
-        return model->ee_count ? navhd_infer_early(model, s_q15, scores, action, NULL)
-                               : navhd_infer_dsp(model, s_q15, scores, action);
-    }
+    if (d == 8u && k == 4u) return navhd_infer_dsp(model, s_q15, scores, action);
 #endif
 #if NAVHD_WITH_PORTABLE
     return navhd_infer_portable(model, s_q15, scores, action, NULL);

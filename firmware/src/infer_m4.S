@@ -142,6 +142,61 @@ navhd_m4_score_part:
     pop     {r4-r11, pc}
     .size navhd_m4_score_part, . - navhd_m4_score_part
 
+/* int32_t navhd_m4_check(const uint32_t acc[3], const int32_t rec[20]);
+ * One early-exit checkpoint's test (model.h, format 3; infer.c has its C model): acc_3 =
+ * -(acc_0 + acc_1 + acc_2), u = acc - o, L = argmax u (first on ties); returns L when
+ * u_L - u_b > T[L][b] for every b (T[L][L] = INT32_MIN), else -1. 31 instructions when the first
+ * pair fails, 40 on a stop. */
+    .section .text.navhd_m4_check,"ax",%progbits
+    .global navhd_m4_check
+    .type navhd_m4_check, %function
+    .thumb_func
+navhd_m4_check:
+    push    {r4-r7, lr}
+    ldm     r0, {r2, r3, r4}        /* acc_0..2 */
+    adds    r5, r2, r3
+    adds    r5, r5, r4
+    rsbs    r5, r5, #0              /* acc_3 */
+    ldm     r1!, {r0, r6, r7, r12}  /* o; r1 -> T */
+    subs    r2, r2, r0              /* u_0..3 */
+    subs    r3, r3, r6
+    subs    r4, r4, r7
+    sub     r5, r5, r12
+    mov     r6, r2                  /* u_L */
+    movs    r7, #0                  /* 16 L: T's row */
+    cmp     r3, r6
+    itt     gt
+    movgt   r6, r3
+    movgt   r7, #16
+    cmp     r4, r6
+    itt     gt
+    movgt   r6, r4
+    movgt   r7, #32
+    cmp     r5, r6
+    itt     gt
+    movgt   r6, r5
+    movgt   r7, #48
+    add     r1, r1, r7
+    ldm     r1, {r0, r1, r12, lr}   /* T[L][0..3] (lr is on the stack) */
+    subs    r2, r6, r2
+    cmp     r2, r0
+    ble     1f
+    subs    r3, r6, r3
+    cmp     r3, r1
+    ble     1f
+    subs    r4, r6, r4
+    cmp     r4, r12
+    ble     1f
+    subs    r5, r6, r5
+    cmp     r5, lr
+    ble     1f
+    lsrs    r0, r7, #4
+    pop     {r4-r7, pc}
+1:
+    mov     r0, #-1
+    pop     {r4-r7, pc}
+    .size navhd_m4_check, . - navhd_m4_check
+
 /* void navhd_m4_score64(const uint32_t *h_pairs, const uint32_t *h_end, const uint32_t *c_blocks,
  *                       int64_t acc[4]);
  * The same similarity with 64-bit SMLALD accumulators (ReactHD's n = 5000 overflows 32 bits):

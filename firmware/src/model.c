@@ -46,8 +46,11 @@ navhd_status_t navhd_model_parse(navhd_model_t *model, const uint8_t *blob, size
         const uint16_t *dims = (const uint16_t *)(const void *)(ee + 4);
         if (count > NAVHD_EE_MAX || ee[2] != 0 || ee[3] != 0) return NAVHD_ERR_BAD_MODEL;
         for (uint32_t c = 0, last = 0; c < NAVHD_EE_MAX; last = dims[c++]) {
-            /* increasing multiples of 4 in (0, n): whole SMLAD blocks; unused slots 0 */
-            if (c < count ? (dims[c] <= last || dims[c] >= n || (dims[c] & 3u) != 0)
+            /* increasing multiples of 4 in (0, n), whole SMLAD blocks, in the coarse part or at
+             * its end (the SMLAD path shifts the coarse sums only between stretches); unused
+             * slots 0 */
+            if (c < count ? (dims[c] <= last || dims[c] >= n || (dims[c] & 3u) != 0 ||
+                             dims[c] > h->fine_start)
                           : dims[c] != 0)
                 return NAVHD_ERR_BAD_MODEL;
         }

@@ -119,7 +119,7 @@ static void test_bad_sections_refused(void **state)
     /* dims: 0, off a block, not increasing, n or past it, a used unused slot */
     static const uint16_t bad[][4] = {{0, 64, 0, 0},   {30, 64, 0, 0}, {64, 32, 0, 0},
                                       {32, 32, 0, 0},  {32, 256, 0, 0}, {32, 300, 0, 0},
-                                      {32, 64, 96, 0}};
+                                      {32, 64, 96, 0},  {32, 68, 0, 0}};
     for (size_t t = 0; t < sizeof bad / sizeof bad[0]; ++t) {
         memcpy(blob, golden_early_shipped_blob, len);
         memcpy(blob + EE_AT + 4, bad[t], sizeof bad[t]);

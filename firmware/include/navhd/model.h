@@ -44,7 +44,7 @@
  * the CRC:
  *
  *    u8 count (0..NAVHD_EE_MAX) | u8 rule (informative: 1 exact, 2 statistical) | u16 0 |
- *    u16 dims[NAVHD_EE_MAX] (increasing multiples of 4 in (0, n), unused slots 0) |
+ *    u16 dims[NAVHD_EE_MAX] (increasing multiples of 4 in (0, n), <= fine_start; unused 0) |
  *    i32 table[count][k + k * k]: per checkpoint o[k], then T[k][k] (row = leader)
  *
  * After the first m = dims[c] dimensions the inference has the accumulators acc_a (the stored
@@ -180,7 +180,8 @@ navhd_status_t navhd_infer_portable(const navhd_model_t *model, const int16_t *s
                                     int32_t *scores, uint8_t *action, uint16_t *dims);
 /** The SMLAD path of a model with early-exit checkpoints (d = 8, k = 4; navhd_infer runs it
  *  for such a model): encodes and sums stretch by stretch up to each checkpoint. dims as
- *  navhd_infer_portable's. */
+ *  navhd_infer_portable's. NAVHD_ERR_BAD_VALUE on an input outside 0..32767, BAD_LENGTH on
+ *  another shape. */
 navhd_status_t navhd_infer_early(const navhd_model_t *model, const int16_t *s_q15,
                                  int32_t *scores, uint8_t *action, uint16_t *dims);
 /** The SMLAD path for d = 8, k = 4 (real intrinsics on Cortex-M4, C emulation on the host):

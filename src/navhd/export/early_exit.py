@@ -48,9 +48,9 @@ Z_GRID = np.concatenate([np.arange(0.0, 3.0, 0.02), np.arange(3.0, 12.0, 0.1)])
 # FULL_PATH + EE_FULL_EXTRA + PER_CHECKPOINT x checkpoints (these only rank checkpoint sets).
 FULL_PATH = 5267
 PER_DIM = 19.75
-STOP_FIXED = 182.0
-PER_CHECKPOINT = 107.0
-EE_FULL_EXTRA = 38.0
+STOP_FIXED = 121.0
+PER_CHECKPOINT = 93.0
+EE_FULL_EXTRA = -11.0  # its input check is packed: 43 fewer than the full path's loop
 WORST_FACTOR = 1.03
 INT32_MIN = -(2**31)
 

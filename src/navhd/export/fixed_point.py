@@ -322,12 +322,16 @@ def quantize_navhd(
     return model
 
 
-def _check_checkpoints(checkpoints: tuple[int, ...], n: int) -> tuple[int, ...]:
+def _check_checkpoints(checkpoints: tuple[int, ...], n: int,
+                       fine_start: int | None = None) -> tuple[int, ...]:
+    """Checkpoints as the firmware takes them: at most EE_MAX increasing multiples of 4 in
+    (0, n), in the coarse part or at its end (<= fine_start, when known)."""
     dims = tuple(int(m) for m in checkpoints)
-    if len(dims) > EE_MAX or any(m % 4 or not 0 < m < n for m in dims) or list(dims) != sorted(
-            set(dims)):
+    top = n - 1 if fine_start is None else min(n - 1, fine_start)
+    if len(dims) > EE_MAX or any(m % 4 or not 0 < m <= top for m in dims) or list(
+            dims) != sorted(set(dims)):
         raise ValueError(f"early-exit checkpoints must be at most {EE_MAX} increasing multiples "
-                         f"of 4 in (0, {n}); got {dims}")
+                         f"of 4 in (0, {top}]; got {dims}")
     return dims
 
 
@@ -486,8 +490,8 @@ def blob_size(n: int, d: int, k: int, checkpoints: int | None = None) -> int:
             + ee + 4)
 
 
-def _early_exit_bytes(ee: EarlyExit, n: int, k: int) -> bytes:
-    dims = _check_checkpoints(tuple(int(m) for m in ee.dims), n)
+def _early_exit_bytes(ee: EarlyExit, n: int, k: int, model: FixedPointNavHD) -> bytes:
+    dims = _check_checkpoints(tuple(int(m) for m in ee.dims), n, model.fine_start)
     table = np.asarray(ee.table, dtype=np.int64)
     if table.shape != (len(dims), k + k * k) or np.any(np.abs(table + 0.5) > 2**31):
         raise ValueError(f"early-exit table must be [{len(dims)}, {k + k * k}] int32")
@@ -514,7 +518,7 @@ def to_blob(model: FixedPointNavHD) -> bytes:
         _pad4(model.b_phase.astype("<u2").tobytes()),
         _pad4(np.ascontiguousarray(c_blocked).astype(np.int8).tobytes()),
         model.k_q.astype("<i4").tobytes(),
-        b"" if ee is None else _early_exit_bytes(ee, n, k),
+        b"" if ee is None else _early_exit_bytes(ee, n, k, model),
     ])
     return body + struct.pack("<I", zlib.crc32(body))
 
@@ -547,7 +551,7 @@ def from_blob(blob: bytes) -> FixedPointNavHD:
         count, rule, zero, *slots = struct.unpack_from("<BBH4H", blob, at)
         if count > EE_MAX or zero or any(slots[count:]):
             raise ValueError(f"bad early-exit section: {count} checkpoints, {slots}")
-        _check_checkpoints(tuple(slots[:count]), n)
+        _check_checkpoints(tuple(slots[:count]), n, fine_start)
     if len(blob) != blob_size(n, d, k, count):
         raise ValueError(f"blob is {len(blob)} bytes, shape says {blob_size(n, d, k, count)}")
     (crc,) = struct.unpack_from("<I", blob, len(blob) - 4)
