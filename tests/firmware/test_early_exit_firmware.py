@@ -57,8 +57,14 @@ def test_early_exit_bit_exact_under_unicorn():
         assert runner.call_args("navhd_infer_early", (MODEL, INPUT, SCORES, ACTION),
                                 stack_args=(DIMS,)) == 0
         assert struct.unpack("<H", bytes(runner.uc.mem_read(DIMS, 2)))[0] == wd
-    # the work is the dimensions summed: fewer dimensions, fewer instructions
+    # the work is the dimensions summed: fewer dimensions, fewer instructions; a stop at 32
+    # dimensions under 900 (846 measured), a full sum past two checkpoints at most 2 x 120 above
+    # the full path (firmware/README.md)
     assert max(counts[32]) < min(counts[64]) < min(counts[256])
+    assert max(counts[32]) < 900
+    _load(runner, fp.from_blob(shipped_blob()))
+    full = max(_infer(runner, s)[2] for s in inputs[:8])
+    assert max(counts[256]) <= full + 2 * 120
 
 
 def test_no_checkpoint_costs_the_full_path():

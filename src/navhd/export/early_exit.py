@@ -50,7 +50,7 @@ FULL_PATH = 5267
 PER_DIM = 19.75
 STOP_FIXED = 121.0
 PER_CHECKPOINT = 93.0
-EE_FULL_EXTRA = -11.0  # its input check is packed: 43 fewer than the full path's loop
+EE_FULL_EXTRA = 11.0  # measured: -11 with 2 checkpoints, +11 with one (the larger kept)
 WORST_FACTOR = 1.03
 INT32_MIN = -(2**31)
 
