@@ -78,6 +78,10 @@ def to_table(model: fp.FixedPointNavHD, m: int, t_p: np.ndarray) -> np.ndarray:
     e = (1 << sc) * (o[:, None] - o[None, :]) - (kf[:, None] - kf[None, :])
     with np.errstate(invalid="ignore"):
         t = np.floor((np.asarray(t_p, dtype=np.float64) - e) / (1 << sc))
+    # the firmware compares u_L - u_b in int32: keep every u within +-2^30, whatever the input
+    c = np.abs(model.full_c()[:, :m]).sum(axis=1) * fp.SIN_PEAK / (1 << sc)
+    if np.any(2 * (c + np.abs(o)) >= 2**31):
+        raise ValueError(f"checkpoint {m}: partial sums too large for int32 differences")
     t = np.where(np.isnan(t), fp.INT32_MAX, np.clip(t, INT32_MIN + 1, fp.INT32_MAX))
     t = t.astype(np.int64)
     np.fill_diagonal(t, INT32_MIN)
