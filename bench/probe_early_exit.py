@@ -27,7 +27,13 @@ reference (`navhd.export.fixed_point`, the exporter's quantization, blob order):
   on the held-out ones).
 - the same for C rounded to nearest (`fixed_nearest`) instead of with the exporter's error
   feedback;
-- with --drive: `navhd eval --episodes 50 --seed 123` in nominal and field, in-process.
+- with --drive: `navhd eval --episodes 50 --seed 123` in nominal and field, in-process;
+- with --export: what `navhd export --early-exit stat` and `--early-exit exact` (default
+  checkpoints) fit, in-process (`export_checkpoint`, navhd.export.early_exit): the firmware's own
+  plan, stricter than the estimate above (at most the checkpoints whose worst case stays within
+  +3% of the full path, which its unicorn cost model allows one of; z set at 99.8% on the
+  calibration frames; per-rule quantization); its held-out agreement, dimensions and
+  instructions by that cost model.
 
 Run: nice -n 19 .venv/bin/python bench/probe_early_exit.py LABEL=DIR/model.pt ... [--drive]
 Writes (merges by label into) bench/results/early_exit.json; `--table` prints it as markdown.
@@ -258,6 +264,27 @@ def drive(path: Path) -> dict:
     return out
 
 
+def export_plans(path: Path, frames: int = FRAMES, seed: int = SEED) -> dict:
+    """`navhd export --model path --early-exit RULE [--observations frames --seed seed]` for both
+    rules, in-process: the fitted plan (checkpoints, z, calibration and held-out figures) of the
+    report, per rule, and the blob's fixed-point agreement with float."""
+    import tempfile
+
+    from navhd_sim.rollouts import simulated_ranges
+
+    from navhd.export.exporter import export_checkpoint
+
+    out = {}
+    for rule in ("stat", "exact"):
+        with tempfile.TemporaryDirectory() as tmp:
+            report = export_checkpoint(path, tmp, frames=simulated_ranges, observations=frames,
+                                       seed=seed, early_exit=rule)
+        plan = dict(report.early_exit[rule])
+        plan["fixed_vs_float_agreement"] = report.agreement
+        out[rule] = plan
+    return out
+
+
 def probe(path: Path, frames: int, seed: int) -> dict:
     from navhd_sim.rollouts import simulated_ranges
 
@@ -316,7 +343,9 @@ def table(results: dict) -> str:
     rows = ["| variant | seed | nominal m | field m | fixed = float | exact: mean dims (all) "
             "| exact: est. instr (best subset) | stat: mean dims (all) | stat: est. instr "
             "(best subset) | stat agreement (held-out) | stat, z set on held-out: mean dims "
-            "(all) / est. instr (best subset) |", "|" + "---|" * 11]
+            "(all) / est. instr (best subset) | export stat: est. instr (checkpoints, "
+            "agreement) | export exact: est. instr (checkpoints, agreement) |",
+            "|" + "---|" * 13]
     for label in sorted(results, key=lambda name: (name != "shipped", name)):
         r = results[label]
         variant, _, seed = label.rpartition("-s")
@@ -334,8 +363,19 @@ def table(results: dict) -> str:
             f"| {best['instructions_mean']:,.0f} ({_points(best)}, z {best['z']:.2f}) "
             f"| {100 * best['agreement']:.2f}% "
             f"| {_held(s['all_checkpoints'], 'dims_mean', '.1f')} / "
-            f"{_held(best, 'instructions_mean', ',.0f')} |")
+            f"{_held(best, 'instructions_mean', ',.0f')} "
+            f"| {_export(r, 'stat')} | {_export(r, 'exact')} |")
     return "\n".join(rows)
+
+
+def _export(r: dict, rule: str) -> str:
+    """The exporter's plan as 'est. instructions (checkpoints, agreement)', held-out frames."""
+    plan = r.get("export", {}).get(rule)
+    if plan is None:
+        return "-"
+    held = plan["held_out"]
+    points = "/".join(str(m) for m in plan["checkpoints"]) or "none"
+    return f"{held['instructions_est_mean']:,.0f} ({points}, {100 * held['agreement']:.2f}%)"
 
 
 def _held(rule: dict, key: str, spec: str) -> str:
@@ -353,6 +393,8 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=FRAMES)
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--drive", action="store_true", help="also the 50-episode evals")
+    parser.add_argument("--export", action="store_true",
+                        help="also the plans `navhd export --early-exit stat|exact` fits")
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--table", action="store_true", help="print the results as markdown")
     args = parser.parse_args()
@@ -367,6 +409,11 @@ def main() -> None:
         elif results.get(label, {}).get("checkpoint") == entry["checkpoint"] and (
                 "drive" in results[label]):  # probed again: the evals stand
             entry["drive"] = results[label]["drive"]
+        if args.export:
+            entry["export"] = export_plans(Path(path), args.frames, args.seed)
+        elif results.get(label, {}).get("checkpoint") == entry["checkpoint"] and (
+                "export" in results[label]):
+            entry["export"] = results[label]["export"]
         entry["date"] = time.strftime("%Y-%m-%d")
         results[label] = entry
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -379,7 +426,9 @@ def main() -> None:
               f"({fx['stat']['best_subset']['instructions_mean']:.0f} instr best, agreement "
               f"{fx['stat']['best_subset']['agreement']:.4f})"
               + (f"; drive {entry['drive']['nominal'].get('distance_mean')} / "
-                 f"{entry['drive']['field'].get('distance_mean')}" if args.drive else ""),
+                 f"{entry['drive']['field'].get('distance_mean')}" if args.drive else "")
+              + (f"; export stat {_export(entry, 'stat')}, exact {_export(entry, 'exact')}"
+                 if args.export else ""),
               flush=True)
     if args.table:
         print(table(results))

@@ -128,3 +128,50 @@ def test_prefix_loss_steps_make_the_prefixes_agree_with_the_full_argmax() -> Non
         (0.0 * model(s).sum()).backward()
         opt.step()
     assert before < 0.6 and agree() > before + 0.25
+
+
+def _probe_module():
+    """bench/probe_early_exit.py, imported from its file (bench/ is no package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "bench" / "probe_early_exit.py"
+    spec = importlib.util.spec_from_file_location("probe_early_exit", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_probe_reports_the_exporters_early_exit_plans(tmp_path) -> None:
+    """`probe_early_exit.py --export`: both rules' plans as `navhd export --early-exit` fits them
+    for a shaped checkpoint (folded), and the table's last two columns."""
+    from navhd.export import early_exit as ee
+
+    probe = _probe_module()
+    torch.manual_seed(5)
+    model = build("navhd", advantage_tau=16.0)
+    path = tmp_path / "model.pt"
+    path.write_bytes(checkpoint_to_bytes(model_name="navhd", hyper=model.hyper,
+                                         layout=default_layout(), model=model))
+    plans = probe.export_plans(path, frames=300, seed=0)
+    assert set(plans) == {"stat", "exact"}
+    for rule, plan in plans.items():
+        assert set(plan["checkpoints"]) <= set(ee.CANDIDATES)
+        held = plan["held_out"]
+        assert 0 < held["dims_mean"] <= 256
+        assert held["instructions_est_mean"] <= ee.FULL_PATH * ee.WORST_FACTOR
+        assert 0.5 < plan["fixed_vs_float_agreement"] <= 1.0
+    assert plans["exact"]["held_out"]["agreement"] == 1.0  # the exact rule never disagrees
+    assert plans["stat"]["z"] is not None and plans["exact"]["z"] is None
+    entry = probe.probe(path, 300, 0)
+    without = probe.table({"adv16-s0": entry}).splitlines()[-1]
+    assert without.endswith("| - | - |")
+    entry["export"] = plans
+    row = probe.table({"adv16-s0": entry}).splitlines()[-1]
+    held = plans["stat"]["held_out"]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert len(cells) == 13 and cells[:2] == ["adv16", "0"]
+    assert cells[11] == (f"{held['instructions_est_mean']:,.0f} "
+                         f"({'/'.join(map(str, plans['stat']['checkpoints'])) or 'none'}, "
+                         f"{100 * held['agreement']:.2f}%)")
+    assert cells[12].endswith(", 100.00%)")
