@@ -20,6 +20,7 @@ import json
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -190,10 +191,11 @@ EARLY_EXIT_MODELS = ("/tmp/et/adv16-s0/model.pt", "/tmp/et/adv16-s1/model.pt")
 EE_FRAMES = 4000
 
 
-def early_exit_plans(path: Path, frames: int = EE_FRAMES) -> tuple[dict, np.ndarray, object]:
-    """Both rules fitted as `navhd export --early-exit` fits them (calibration frames seed
-    7919, the cheapest checkpoint set within +3% worst case), and the held-out frames (seed 0)
-    in the firmware's Q15."""
+def early_exit_plans(path: Path, frames: int = EE_FRAMES,
+                     checkpoints: tuple[int, ...] | None = None) -> tuple[dict, np.ndarray, object]:
+    """Both rules fitted as `navhd export --early-exit [--checkpoints]` fits them (calibration
+    frames seed 7919; by default the cheapest checkpoint set within +3% worst case), and the
+    held-out frames (seed 0) in the firmware's Q15."""
     import torch
     from navhd_sim.rollouts import simulated_ranges
 
@@ -215,7 +217,7 @@ def early_exit_plans(path: Path, frames: int = EE_FRAMES) -> tuple[dict, np.ndar
         def quantize(dims, feedback=ee.FEEDBACK[rule]):
             return fp.quantize_navhd(B, b, C, max_range, calibration_q15=calib,
                                      checkpoints=dims, feedback=feedback)
-        plans[rule] = ee.fit(quantize, calib, rule)
+        plans[rule] = ee.fit(quantize, calib, rule, checkpoints)
     return plans, fp.observe_q15(held_m, probe), (model, held_m, max_range)
 
 
@@ -244,13 +246,13 @@ def count_early_exit(blob: bytes, inputs: np.ndarray) -> np.ndarray:
     return np.array(counts)
 
 
-def measure_early_exit(path: Path) -> dict:
+def measure_early_exit(path: Path, checkpoints: tuple[int, ...] | None = None) -> dict:
     """Exact unicorn counts over the held-out frames for both rules, with agreement against the
     full fixed-point argmax of the same blob."""
     from navhd.export import fixed_point as fp
     from navhd.export.exporter import agreement
 
-    plans, held, (model, held_m, max_range) = early_exit_plans(path)
+    plans, held, (model, held_m, max_range) = early_exit_plans(path, checkpoints=checkpoints)
     out = {"checkpoint": str(path), "frames": len(held)}
     for rule, plan in plans.items():
         blob = fp.to_blob(plan.model)
@@ -280,7 +282,10 @@ def main() -> int:
     parser.add_argument("--early-exit", nargs="*", default=None, metavar="MODEL",
                         help="checkpoints to measure early exit on (default: the adv16 models "
                              "in /tmp/et where present); none: skip")
+    parser.add_argument("--checkpoints", default=None, metavar="M,M",
+                        help="early exit at these checkpoints instead of the exporter's choice")
     args = parser.parse_args()
+    forced = tuple(int(x) for x in args.checkpoints.split(",")) if args.checkpoints else None
     subprocess.run([str(REPO / "scripts" / "firmware.sh"), "build"], check=True,
                    stdout=subprocess.DEVNULL)
     rng = np.random.default_rng(SEED)
@@ -346,17 +351,22 @@ def main() -> int:
           f"{learning['learner_ram_bytes']} B (navhd_adapt_t, static); "
           f"{learning['updates_checked_against_reference']} updates equal the reference")
     print("checks:", ", ".join(f"{k}={v}" for k, v in checks.items()))
-    early = {}
+    # early-exit entries of earlier runs are kept (one per model and checkpoint choice) unless
+    # measured again
+    early = json.loads(RESULTS.read_text()).get("early_exit", {}) if RESULTS.exists() else {}
     paths = args.early_exit if args.early_exit is not None else [
         p for p in EARLY_EXIT_MODELS if Path(p).is_file()]
     if paths:
         from multiprocessing import Pool
 
         print(f"bench_firmware: early exit on {', '.join(map(str, paths))} ...", flush=True)
+        from functools import partial
+
         with Pool(min(2, len(paths))) as pool:  # the machine's two cores
-            for path, result in zip(paths, pool.map(measure_early_exit, map(Path, paths)),
-                                    strict=True):
-                early[str(path)] = result
+            runs = pool.map(partial(measure_early_exit, checkpoints=forced), map(Path, paths))
+            for path, result in zip(paths, runs, strict=True):
+                result["date"] = time.strftime("%Y-%m-%d %H:%M")
+                early[str(path) + (f"@{args.checkpoints}" if forced else "")] = result
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         "models": models, "ratios_to_navhd": ratios, "image_nrf52833": image,
