@@ -191,8 +191,9 @@ EARLY_EXIT_MODELS = ("/tmp/et/adv16-s0/model.pt", "/tmp/et/adv16-s1/model.pt")
 EE_FRAMES = 4000
 
 
-def early_exit_plans(path: Path, frames: int = EE_FRAMES,
-                     checkpoints: tuple[int, ...] | None = None) -> tuple[dict, np.ndarray, object]:
+def early_exit_plans(
+    path: Path, frames: int = EE_FRAMES, checkpoints: tuple[int, ...] | None = None
+) -> tuple[dict, np.ndarray, object]:
     """Both rules fitted as `navhd export --early-exit [--checkpoints]` fits them (calibration
     frames seed 7919; by default the cheapest checkpoint set within +3% worst case), and the
     held-out frames (seed 0) in the firmware's Q15."""
@@ -221,9 +222,9 @@ def early_exit_plans(path: Path, frames: int = EE_FRAMES,
     return plans, fp.observe_q15(held_m, probe), (model, held_m, max_range)
 
 
-def count_early_exit(blob: bytes, inputs: np.ndarray) -> np.ndarray:
-    """navhd_infer's instructions per input for this blob, in the bench image under unicorn,
-    each answer checked against fixed_point.infer_early bit for bit."""
+def count_early_exit(blob: bytes, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """navhd_infer's instructions and estimated cycles per input for this blob, in the bench
+    image under unicorn, each answer checked against fixed_point.infer_early bit for bit."""
     from navhd.export import fixed_point as fp
     from navhd.export.thumbcount import ThumbRunner
 
@@ -235,7 +236,7 @@ def count_early_exit(blob: bytes, inputs: np.ndarray) -> np.ndarray:
     if runner.call_args("navhd_model_parse", (m_addr, b_addr, len(blob))) != 0:
         raise RuntimeError("bench_navhd refused the early-exit blob")
     want_s, want_a, _ = fp.infer_early(model, inputs)
-    counts = []
+    counts, cycles = [], []
     for s, ws, wa in zip(inputs, want_s, want_a, strict=True):
         runner.uc.mem_write(i_addr, s.astype("<i2").tobytes())
         c = runner.call("navhd_infer", (m_addr, i_addr, 8, s_addr), stack_args=(4, a_addr))
@@ -243,7 +244,8 @@ def count_early_exit(blob: bytes, inputs: np.ndarray) -> np.ndarray:
         if c.result != 0 or not np.array_equal(got, ws) or runner.uc.mem_read(a_addr, 1)[0] != wa:
             raise RuntimeError("the ARM early-exit answer differs from the reference")
         counts.append(c.instructions)
-    return np.array(counts)
+        cycles.append(c.cycles)
+    return np.array(counts), np.array(cycles, dtype=float)
 
 
 def measure_early_exit(path: Path, checkpoints: tuple[int, ...] | None = None) -> dict:
@@ -256,13 +258,17 @@ def measure_early_exit(path: Path, checkpoints: tuple[int, ...] | None = None) -
     out = {"checkpoint": str(path), "frames": len(held)}
     for rule, plan in plans.items():
         blob = fp.to_blob(plan.model)
-        counts = count_early_exit(blob, held)
+        counts, cycles = count_early_exit(blob, held)
         _, actions, dims = fp.infer_early(plan.model, held)
         full = fp.infer(plan.model, held)[1]
         out[rule] = {
             "checkpoints": list(plan.dims), "z": plan.z, "blob_bytes": len(blob),
             "instructions_mean": float(counts.mean()), "instructions_max": int(counts.max()),
             "instructions_min": int(counts.min()),
+            # the same cycle model and board power as Table IV's full path (measure_model)
+            "cycles_estimate": float(cycles.mean()),
+            "time_us": float(cycles.mean()) / CPU_HZ * 1e6,
+            "energy_uj": float(cycles.mean()) / CPU_HZ * BOARD_POWER_W * 1e6,
             "agreement_with_full_fixed": float(np.mean(actions == full)),
             "dims_mean": float(dims.mean()),
             "stops": {str(m): float(np.mean(dims == m)) for m in sorted(set(dims.tolist()))},
@@ -270,6 +276,7 @@ def measure_early_exit(path: Path, checkpoints: tuple[int, ...] | None = None) -
             "calibration": plan.calibration,
         }
         print(f"  {rule}: checkpoints {plan.dims} mean {counts.mean():.0f} max {counts.max()} "
+              f"cycles {cycles.mean():.0f} energy {out[rule]['energy_uj']:.3f} uJ "
               f"agreement {out[rule]['agreement_with_full_fixed']:.4f} dims "
               f"{dims.mean():.1f}", flush=True)
     return out

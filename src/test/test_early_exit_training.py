@@ -155,7 +155,7 @@ def test_the_probe_reports_the_exporters_early_exit_plans(tmp_path) -> None:
                                          layout=default_layout(), model=model))
     plans = probe.export_plans(path, frames=300, seed=0)
     assert set(plans) == {"stat", "exact"}
-    for rule, plan in plans.items():
+    for plan in plans.values():
         assert set(plan["checkpoints"]) <= set(ee.CANDIDATES)
         held = plan["held_out"]
         assert 0 < held["dims_mean"] <= 256

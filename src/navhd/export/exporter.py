@@ -138,7 +138,9 @@ def c_header(blob: bytes, fixed: FixedPointNavHD, source: str) -> str:
 def plain_model(model: torch.nn.Module) -> torch.nn.Module:
     """A shaped NavHD (an envelope option on, docs/EARLY_TERMINATION.md) folded into the plain
     one with the same scores (`NavHD.folded`): the blob holds the C the scores use."""
-    return model.folded() if getattr(model, "shaped", False) else model
+    from navhd.models.navhd import NavHD
+
+    return model.folded() if isinstance(model, NavHD) and model.shaped else model
 
 
 def export_model(model: torch.nn.Module, model_name: str, layout: dict | None, out_dir: Path,
@@ -162,7 +164,7 @@ def export_model(model: torch.nn.Module, model_name: str, layout: dict | None, o
     probe = quantize_navhd(B, b, C, max_range, version=version)
     calib_q15 = observe_q15(calib, probe)
     ranges = frames(model, layout, observations, seed)
-    ee_report = None
+    ee_report: dict[str, object] | None = None
     if early_exit == "none":
         fixed = quantize_navhd(B, b, C, max_range, version=version, calibration_q15=calib_q15)
     else:
