@@ -187,7 +187,6 @@ def measure_adapt(inputs: np.ndarray) -> dict:
     }
 
 
-EARLY_EXIT_MODELS = ("/tmp/et/adv16-s0/model.pt", "/tmp/et/adv16-s1/model.pt")
 EE_FRAMES = 4000
 
 
@@ -286,9 +285,11 @@ def main() -> int:
     import argparse
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--early-exit", nargs="*", default=None, metavar="MODEL",
-                        help="checkpoints to measure early exit on (default: the adv16 models "
-                             "in /tmp/et where present); none: skip")
+    # no default models: the shaped checkpoints are not committed (docs/EARLY_TERMINATION.md
+    # has the commands that train them), and a default read from /tmp would make the bench's
+    # (and the table4 smoke test's) work depend on what a machine happens to hold
+    parser.add_argument("--early-exit", nargs="*", default=[], metavar="MODEL",
+                        help="checkpoints to measure early exit on (default: none, skipped)")
     parser.add_argument("--checkpoints", default=None, metavar="M,M",
                         help="early exit at these checkpoints instead of the exporter's choice")
     args = parser.parse_args()
@@ -361,8 +362,7 @@ def main() -> int:
     # early-exit entries of earlier runs are kept (one per model and checkpoint choice) unless
     # measured again
     early = json.loads(RESULTS.read_text()).get("early_exit", {}) if RESULTS.exists() else {}
-    paths = args.early_exit if args.early_exit is not None else [
-        p for p in EARLY_EXIT_MODELS if Path(p).is_file()]
+    paths = args.early_exit
     if paths:
         from multiprocessing import Pool
 
