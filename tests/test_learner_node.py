@@ -52,8 +52,10 @@ def test_live_transitions_become_a_model_the_policy_runs(untrained_checkpoint, t
             updates = lst.messages(ri.MODEL_UPDATE)
             assert updates and updates[0].model_version >= 2
             assert "hot-swapped to model v2" in procs[1].output
-            transitions = lst.messages(ri.TRANSITION)
-            assert len(transitions) >= 64
+            # the learner's replay, not this listener's count, shows that learning_starts (64)
+            # transitions came first: a listener whose discovery of sim_node finished late
+            # (CI saw 11) misses the early ones, which the learner had
+            assert lst.messages(ri.TRANSITION)
             # epsilon explores: every moving action shows up in the transitions. Waited for,
             # not read at this moment: on a loaded machine many early transitions are the
             # fail-safe's STOPs, so the first few dozen can miss one action.
@@ -62,6 +64,7 @@ def test_live_transitions_become_a_model_the_policy_runs(untrained_checkpoint, t
             # the learner's checkpoint is on disk, atomically written, with its version
             ckpt = load_checkpoint(out / "model.pt")
             assert ckpt.extra["model_version"] >= 2 and ckpt.trainer_state["updates"] >= 20
+            assert ckpt.trainer_state["replay"]["size"] >= 64
         # a restarted learner resumes from its last checkpoint instead of starting over
         last = load_checkpoint(out / "model.pt")
         with nodes(("navhd", "learner_node", {"out": str(out), "publish_every": 20})) as (again,):
