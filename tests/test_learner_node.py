@@ -51,7 +51,9 @@ def test_live_transitions_become_a_model_the_policy_runs(untrained_checkpoint, t
             )
             updates = lst.messages(ri.MODEL_UPDATE)
             assert updates and updates[0].model_version >= 2
-            assert "hot-swapped to model v2" in procs[1].output
+            # logged before its first v2 action, but the line can reach our pipe after it
+            lst.wait_for(lambda: "hot-swapped to model v2" in procs[1].output, 10,
+                         "policy_node's hot-swap line", procs)
             # the learner's replay, not this listener's count, shows that learning_starts (64)
             # transitions came first: a listener whose discovery of sim_node finished late
             # (CI saw 11) misses the early ones, which the learner had

@@ -62,7 +62,8 @@ def test_the_learner_answers_while_it_fits_imitation_and_publishes_after(tmp_pat
             lst.wait_for(lambda: lst.messages(ri.MODEL_UPDATE), 240, "the ModelUpdate", procs)
             ((received_at, update),) = lst.timed(ri.MODEL_UPDATE)
             assert answered_at < received_at and update.model_version == 1
-            assert "fitted in" in procs[0].output
+            # logged before the publish, yet its line can reach our pipe after the message
+            lst.wait_for(lambda: "fitted in" in procs[0].output, 10, "the fit's log line", procs)
 
 
 def test_the_learner_takes_live_transitions_while_it_learns_a_bag_and_publishes_after(tmp_path):
