@@ -143,7 +143,8 @@ def test_every_registry_model_round_trips_through_validation():
 
 @pytest.mark.parametrize("name, hyper", [
     ("navhd", {"n": 64, "d": 5}), ("navhd-perm", {"history": 2}), ("navhd-notrig", {}),
-    ("reacthd", {"n": 100}), ("ldc", {"value_hidden": 7}), ("onlinehd", {"n": 50}),
+    ("reacthd", {"n": 100}), ("ldc", {"value_hidden": 7}), ("ldc-bin", {"value_hidden": 7}),
+    ("onlinehd", {"n": 50}),
     ("dnn", {"hidden": (16, 8)}), ("dnn-qual", {}),
 ])
 def test_expected_shapes_are_what_a_real_build_has(name, hyper):

@@ -18,8 +18,8 @@ from navhd_bringup.experiments.plots import Bar, Series, bars_png, curves_png
 from navhd_bringup.experiments.stats import Summary, mann_whitney_p, summarize, welch_p
 from navhd_bringup.experiments.tables import Row, read_experiment
 
-MODEL_ORDER = ["navhd", "dnn", "reacthd", "dnn-qual", "reacthd-qual", "ldc", "navhd-notrig",
-               "navhd-perm", "onlinehd"]
+MODEL_ORDER = ["navhd", "dnn", "reacthd", "dnn-qual", "reacthd-qual", "ldc", "ldc-bin",
+               "navhd-notrig", "navhd-perm", "onlinehd"]
 REFERENCE_MODEL = "navhd"
 REFERENCE_SENSORS = 8
 PAPER_RECIPE = "paper"
@@ -88,6 +88,8 @@ PAPER: dict[str, dict[str, dict[tuple[str, int | None], str]]] = {
         ("dnn-qual", None): "slightly above dnn, under 400",
         ("reacthd-qual", None): "slightly above reacthd, under 400",
         ("ldc", None): "below NavHD (figure only)",
+        # the paper does not say which LDC it ran; its figure has one LDC line
+        ("ldc-bin", None): "below NavHD (figure only)",
     }},
     "fig4d": {"reward": {
         ("navhd-notrig", None): "converges below the baselines (figure only)",

@@ -30,12 +30,13 @@ from navhd.models.base import Model
 from navhd.models.dnn import DNN
 from navhd.models.fixed import NavHDFixed
 from navhd.models.ldc import LDC
+from navhd.models.ldc_bin import LDCBin
 from navhd.models.navhd import NavHD, NavHDNoTrig, NavHDPerm
 from navhd.models.onlinehd import OnlineHDBaseline
 from navhd.models.reacthd import ReactHD
 
-__all__ = ["DNN", "LDC", "MODELS", "Model", "NavHD", "NavHDFixed", "NavHDNoTrig", "NavHDPerm",
-           "OnlineHDBaseline", "ReactHD", "build", "rl_models", "trainable_models"]
+__all__ = ["DNN", "LDC", "LDCBin", "MODELS", "Model", "NavHD", "NavHDFixed", "NavHDNoTrig",
+           "NavHDPerm", "OnlineHDBaseline", "ReactHD", "build", "rl_models", "trainable_models"]
 
 # registry name -> (class, defaults that differ from the class's own)
 MODELS: dict[str, tuple[type[Model], dict[str, Any]]] = {
@@ -47,6 +48,7 @@ MODELS: dict[str, tuple[type[Model], dict[str, Any]]] = {
     "reacthd": (ReactHD, {"n": 5000}),
     "reacthd-qual": (ReactHD, {"n": 10000}),
     "ldc": (LDC, {}),
+    "ldc-bin": (LDCBin, {}),
     "onlinehd": (OnlineHDBaseline, {}),
     "navhd-fixed": (NavHDFixed, {}),
 }

@@ -99,6 +99,7 @@ def expected_shapes(cls: type, merged: dict[str, Any]) -> dict[str, tuple[int, .
     from navhd.models.dnn import DNN
     from navhd.models.fixed import NavHDFixed
     from navhd.models.ldc import LDC
+    from navhd.models.ldc_bin import LDCBin
     from navhd.models.navhd import NavHD
     from navhd.models.onlinehd import OnlineHDBaseline
     from navhd.models.reacthd import ReactHD
@@ -118,10 +119,11 @@ def expected_shapes(cls: type, merged: dict[str, Any]) -> dict[str, tuple[int, .
         return {"B": (n, d), "b": (n,), "C": (k, n)}
     if issubclass(cls, ReactHD):
         return {"B": (n, d), "b": (n,), "M": (k, n)}
-    if issubclass(cls, LDC):
+    if issubclass(cls, LDC):  # LDCBin too, plus its similarity scale
         h = int(merged["value_hidden"])
-        return {"F": (d, n), "C": (k, n), "value_net.0.weight": (h, 1),
-                "value_net.0.bias": (h,), "value_net.2.weight": (n, h), "value_net.2.bias": (n,)}
+        shapes = {"F": (d, n), "C": (k, n), "value_net.0.weight": (h, 1),
+                  "value_net.0.bias": (h,), "value_net.2.weight": (n, h), "value_net.2.bias": (n,)}
+        return {**shapes, "scale": ()} if issubclass(cls, LDCBin) else shapes
     if issubclass(cls, OnlineHDBaseline):
         return {"hd.encoder.weight": (n, d), "hd.encoder.bias": (1, n),
                 "hd.model.weight": (k, n)}
