@@ -25,7 +25,7 @@ def test_the_other_specs_run_at_smoke_size_and_report(smoke_results: Path,
         curves = read_rows(results / name / schema.CURVES)
         assert {r["run"] for r in curves} == {r["run"] for r in runs}
     assert {r["model"] for r in read_rows(results / "fig4c" / schema.CURVES)} == {
-        "dnn-qual", "reacthd-qual", "ldc"}
+        "dnn-qual", "reacthd-qual", "ldc", "ldc-bin"}
     assert {r["sensors"] for r in read_rows(results / "fig5b" / schema.CURVES)} == {"8", "108"}
     table = read_rows(results / "table4" / schema.FIRMWARE, schema.FIRMWARE_COLUMNS)
     assert sorted(r["model"] for r in table) == ["dnn", "navhd", "reacthd"]
