@@ -74,6 +74,9 @@ def call_graph(target_dir: Path) -> tuple[dict[str, int], dict[str, set[str]]]:
                                    text):
             edges.setdefault(src, set()).add(dst)
     asm = (REPO / "firmware" / "src" / "infer_m4.S").read_text()
+    # the assembly's own calls (navhd_m4_infer drives the encoder, the sums and the test)
+    for name, body in re.findall(r"\n(navhd_m4_\w+):\n(.*?)\.size", asm, re.S):
+        edges.setdefault(name, set()).update(re.findall(r"\bbl\s+(\w+)", body))
     for name, regs in re.findall(r"\n(navhd_m4_\w+):\n\s+push\s+\{([^}]*)\}", asm):
         count = 0
         for part in regs.split(","):

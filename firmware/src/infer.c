@@ -14,10 +14,10 @@ __attribute__((always_inline)) static inline navhd_status_t argmax(const int32_t
     return NAVHD_OK;
 }
 
-#if NAVHD_WITH_PORTABLE || !NAVHD_HAVE_DSP
+#if NAVHD_WITH_PORTABLE
 /* Subtracts K from the stored rows' scores and returns the last action's: minus their sum (C is
  * centred). Unsigned sums: the export checks that every true score fits int32, and then the
- * wrapping sum is exact. (On the Cortex-M4, navhd_m4_score does this in assembly.) */
+ * wrapping sum is exact. (On the Cortex-M4, navhd_m4_infer does this in assembly.) */
 static int32_t implied_score(int32_t *scores, uint16_t rows, const int32_t *k_q)
 {
     uint32_t sum = 0;
@@ -29,6 +29,7 @@ static int32_t implied_score(int32_t *scores, uint16_t rows, const int32_t *k_q)
 }
 #endif
 
+#if NAVHD_WITH_PORTABLE || !NAVHD_HAVE_DSP
 /* The partial scores a stop answers: (acc_a << sc) - K_a and minus their sum. */
 static void early_scores(const navhd_model_t *m, const uint32_t *acc, unsigned sc,
                          int32_t *scores)
@@ -41,6 +42,7 @@ static void early_scores(const navhd_model_t *m, const uint32_t *acc, unsigned s
     }
     scores[rows] = (int32_t)(0u - sum);
 }
+#endif
 
 #if NAVHD_WITH_PORTABLE
 /* Early exit (model.h, format 3). acc [k]: the stored rows' accumulators and the implied last
@@ -118,17 +120,23 @@ navhd_status_t navhd_infer_portable(const navhd_model_t *m, const int16_t *s_q15
  *   2. scores += SXTB16(C) . pairs, two SMLADs per 32-bit load of C, for the 3 stored rows:
  *      over the coarse blocks, then the sums shifted by fine_shift, then over the fine ones.
  * The phase is computed as ((b << (16 - shift)) + B s) << shift, so the offset rides in the
- * SMLAD accumulator. Same integers as the portable path. On the Cortex-M4 both loops are the
- * assembly in infer_m4.S; elsewhere the C below models them instruction for instruction. */
+ * SMLAD accumulator. Same integers as the portable path. An early-exit model runs both passes
+ * stretch by stretch, [done, checkpoint), with the checkpoint's test after each (model.h).
+ * On the Cortex-M4 this is the assembly in infer_m4.S (the passes and the driver around them);
+ * elsewhere the C below models it instruction for instruction. */
 #if NAVHD_HAVE_DSP
 void navhd_m4_encode(const uint32_t *b_rows, const uint16_t *b_phase, uint32_t *h_pairs,
                      const uint32_t args[7]);
-void navhd_m4_score(const uint32_t *h_pairs, const uint32_t *h_fine, const uint32_t *c_blocks,
-                    int32_t scores[4], const uint32_t *h_end, uint32_t fine_shift,
-                    const int32_t k_q[3]);
-void navhd_m4_score_part(const uint32_t *h_pairs, const uint32_t *h_end,
-                         const uint32_t *c_blocks, uint32_t acc[3]);
-int32_t navhd_m4_check(const uint32_t acc[3], const int32_t *rec);
+uint64_t navhd_m4_infer(const navhd_model_t *m, uint32_t args[7], uint32_t *h_pairs,
+                        int32_t scores[4]);
+/* the offsets navhd_m4_infer reads (M_* in infer_m4.S) */
+_Static_assert(offsetof(navhd_model_t, n) == 8 && offsetof(navhd_model_t, fine_start) == 10 &&
+                   offsetof(navhd_model_t, fine_shift) == 13 &&
+                   offsetof(navhd_model_t, b_q) == 24 && offsetof(navhd_model_t, b_phase) == 28 &&
+                   offsetof(navhd_model_t, c_q) == 32 && offsetof(navhd_model_t, k_q) == 36 &&
+                   offsetof(navhd_model_t, ee_dims) == 40 &&
+                   offsetof(navhd_model_t, ee_table) == 44,
+               "navhd_model_t as infer_m4.S reads it");
 #else
 /* Not static: reacthd.c runs the same encoder. */
 void navhd_m4_encode(const uint32_t *row, const uint16_t *bp, uint32_t *hp,
@@ -156,35 +164,23 @@ void navhd_m4_encode(const uint32_t *row, const uint16_t *bp, uint32_t *hp,
     }
 }
 
-static void navhd_m4_score(const uint32_t *hp, const uint32_t *h_fine, const uint32_t *c,
-                           int32_t scores[4], const uint32_t *h_end, uint32_t fine_shift,
-                           const int32_t k_q[3])
+/* acc[a] += the sums over [hp, h_fine); acc <<= shift; then, unless h_end is NULL, the sums
+ * over [h_fine, h_end). */
+static void navhd_m4_sum(const uint32_t *hp, const uint32_t *h_fine, const uint32_t *c,
+                         unsigned shift, const uint32_t *h_end, uint32_t acc[3])
 {
-    uint32_t acc[3] = {0, 0, 0};
-    for (;; hp += 2, c += 3) {
-        if (hp == h_fine) {
-            for (unsigned a = 0; a < 3u; ++a) acc[a] <<= fine_shift;
+    for (;;) {
+        for (; hp != h_fine; hp += 2, c += 3) {
+            for (unsigned a = 0; a < 3u; ++a) {
+                acc[a] = navhd_smlad(navhd_sxtb16(c[a]), hp[0], acc[a]);
+                acc[a] = navhd_smlad(navhd_sxtb16_ror8(c[a]), hp[1], acc[a]);
+            }
         }
-        if (hp == h_end) break;
-        for (unsigned a = 0; a < 3u; ++a) {
-            acc[a] = navhd_smlad(navhd_sxtb16(c[a]), hp[0], acc[a]);
-            acc[a] = navhd_smlad(navhd_sxtb16_ror8(c[a]), hp[1], acc[a]);
-        }
-    }
-    for (unsigned a = 0; a < 3u; ++a) scores[a] = (int32_t)acc[a];
-    scores[3] = implied_score(scores, 3, k_q);
-}
-
-/* acc[a] += the coarse-style sums over [hp, h_end) (no shift, no K): one stretch of the early
- * exit path. */
-static void navhd_m4_score_part(const uint32_t *hp, const uint32_t *h_end, const uint32_t *c,
-                                uint32_t acc[3])
-{
-    for (; hp != h_end; hp += 2, c += 3) {
-        for (unsigned a = 0; a < 3u; ++a) {
-            acc[a] = navhd_smlad(navhd_sxtb16(c[a]), hp[0], acc[a]);
-            acc[a] = navhd_smlad(navhd_sxtb16_ror8(c[a]), hp[1], acc[a]);
-        }
+        for (unsigned a = 0; a < 3u; ++a) acc[a] <<= shift;
+        if (h_end == NULL) return;
+        h_fine = h_end;
+        h_end = NULL;
+        shift = 0;
     }
 }
 
@@ -205,20 +201,56 @@ static int32_t navhd_m4_check(const uint32_t acc[3], const int32_t *rec)
     }
     return (int32_t)best;
 }
+
+/* The driver: args[4] holds the checkpoints to test (0: the full path); returns the action |
+ * the dimensions summed << 32. */
+static uint64_t navhd_m4_infer(const navhd_model_t *m, uint32_t args[7], uint32_t *h,
+                               int32_t scores[4])
+{
+    const unsigned count = args[4], n = m->n, fine = m->fine_start;
+    uint32_t *const acc = (uint32_t *)scores; /* wrapping: only the final scores fit int32 */
+    acc[0] = acc[1] = acc[2] = 0;
+    const int32_t *rec = m->ee_table;
+    unsigned done = 0, sc = 0;
+    int32_t action = -1;
+    for (unsigned cp = 0;; ++cp, rec += 4u + 16u) {
+        const unsigned end = cp < count ? m->ee_dims[cp] : n, len = end - done;
+        const unsigned f = fine - done; /* >= 0: checkpoints lie in the coarse part or at its end */
+        args[4] = 2u * len;             /* bytes of h */
+        navhd_m4_encode((const uint32_t *)(const void *)m->b_q + 4u * done, m->b_phase + done,
+                        h, args);
+        /* shifted at fine_start unless the prefix reached it at its checkpoint */
+        navhd_m4_sum(h, h + (f <= len ? f : len) / 2u,
+                     (const uint32_t *)(const void *)m->c_q + 3u * (done / 4u),
+                     f != 0 && f <= len ? m->fine_shift : 0u, cp < count ? NULL : h + len / 2u,
+                     acc);
+        done = end;
+        if (cp == count) break;
+        action = navhd_m4_check(acc, rec);
+        if (action >= 0) {
+            sc = done < fine ? m->fine_shift : 0u;
+            break;
+        }
+    }
+    early_scores(m, acc, sc, scores);
+    if (action < 0) {
+        uint8_t best;
+        (void)argmax(scores, 4, &best);
+        action = best;
+    }
+    return (uint64_t)done << 32 | (uint32_t)action;
+}
 #endif
 
-/* The SMLAD path into a caller's h buffer; inlined into both callers, so navhd_infer runs the
- * very code it ran before navhd_infer_keep existed. */
-/* noipa: GCC -Os would otherwise split this function in two (an extra call per inference:
- * 5,270 instructions instead of 5,267). Clang has no such attribute and no such split. */
+/* noipa: GCC -Os would otherwise split this function in two (an extra call per inference).
+ * Clang has no such attribute and no such split. */
 #if defined(__GNUC__) && !defined(__clang__)
 #define NAVHD_NO_SPLIT __attribute__((noipa))
 #else
 #define NAVHD_NO_SPLIT
 #endif
 
-/* d and k in one load (they lie side by side, 4-aligned): the shape check costs what it did
- * before the early-exit test beside it came. */
+/* d and k in one load (they lie side by side, 4-aligned). */
 static inline uint32_t shape_dk(const navhd_model_t *m)
 {
     uint32_t dk;
@@ -229,97 +261,45 @@ _Static_assert(offsetof(navhd_model_t, k) == offsetof(navhd_model_t, d) + 2u &&
                offsetof(navhd_model_t, d) % 4u == 0, "d and k side by side");
 #define NAVHD_DK_8_4 (8u | 4u << 16) /* little-endian */
 
-/* The SMLAD path of an early-exit model: encode and sum one stretch [done, checkpoint) at a
- * time (h reused from its start; the coarse sums shifted at fine_start, which no checkpoint
- * passes), the checkpoint's test after it; after the last checkpoint the rest as the full path runs it, in
- * one encoder call and navhd_m4_score (the fine part's shift inside), the prefix's sums folded
- * into its K: K' = K - (prefix << fine_shift), so its scores are the whole sums' (mod 2^32). */
-NAVHD_NO_SPLIT navhd_status_t navhd_infer_early(const navhd_model_t *m, const int16_t *s_q15,
-                                                int32_t *scores, uint8_t *action,
-                                                uint16_t *dims)
+/* The one SMLAD path behind navhd_infer, navhd_infer_early, navhd_infer_dsp and
+ * navhd_infer_keep (one copy instead of three: flash). h_keep NULL: the model's own
+ * checkpoints, h on the stack; else the full path into h_keep. */
+static NAVHD_NO_SPLIT navhd_status_t infer_m4(const navhd_model_t *m, const int16_t *s_q15,
+                                              int32_t *scores, uint8_t *action, uint16_t *dims,
+                                              uint32_t *h_keep)
 {
     if (shape_dk(m) != NAVHD_DK_8_4 || m->n > NAVHD_DSP_MAX_N) return NAVHD_ERR_BAD_LENGTH;
-    uint32_t h[NAVHD_DSP_MAX_N / 2u];
     uint32_t args[7] = {
         navhd_pack16(s_q15[0], s_q15[1]), navhd_pack16(s_q15[2], s_q15[3]),
         navhd_pack16(s_q15[4], s_q15[5]), navhd_pack16(s_q15[6], s_q15[7]),
-        0, 16u - m->shift, m->shift,
+        h_keep ? 0u : m->ee_count, 16u - m->shift, m->shift,
     };
+    /* every input in 0..32767: one test of the packed sign bits */
     if ((args[0] | args[1] | args[2] | args[3]) & 0x80008000u) return NAVHD_ERR_BAD_VALUE;
-    const int32_t *rec = m->ee_table;
-    const unsigned n = m->n, fine = m->fine_start, count = m->ee_count;
-    uint32_t acc[3];
-    acc[0] = acc[1] = acc[2] = 0; /* (an initializer is a memset call at -Os) */
-    unsigned done = 0;
-    for (unsigned cp = 0; cp < count; ++cp) {
-        /* checkpoints lie in the coarse part or at its end (navhd_model_parse) */
-        const unsigned end = m->ee_dims[cp], len = end - done;
-        args[4] = 2u * len; /* bytes of h */
-        navhd_m4_encode((const uint32_t *)(const void *)m->b_q + 4u * done, m->b_phase + done,
-                        h, args);
-        navhd_m4_score_part(h, h + len / 2u,
-                            (const uint32_t *)(const void *)m->c_q + 3u * (done / 4u), acc);
-        done = end;
-        if (done == fine) {
-            acc[0] <<= m->fine_shift;
-            acc[1] <<= m->fine_shift;
-            acc[2] <<= m->fine_shift;
-        }
-        const int32_t lead = navhd_m4_check(acc, rec);
-        if (lead >= 0) {
-            *action = (uint8_t)lead;
-            early_scores(m, acc, done < fine ? m->fine_shift : 0u, scores);
-            if (dims != NULL) *dims = (uint16_t)done;
-            return NAVHD_OK;
-        }
-        rec += 4u + 16u;
-    }
-    const unsigned sc = done < fine ? m->fine_shift : 0u, len = n - done;
-    const int32_t k_rest[3] = {(int32_t)((uint32_t)m->k_q[0] - (acc[0] << sc)),
-                               (int32_t)((uint32_t)m->k_q[1] - (acc[1] << sc)),
-                               (int32_t)((uint32_t)m->k_q[2] - (acc[2] << sc))};
-    args[4] = 2u * len;
-    navhd_m4_encode((const uint32_t *)(const void *)m->b_q + 4u * done, m->b_phase + done, h,
-                    args);
-    navhd_m4_score(h, h + (done < fine ? fine - done : 0u) / 2u,
-                   (const uint32_t *)(const void *)m->c_q + 3u * (done / 4u), scores,
-                   h + len / 2u, m->fine_shift, k_rest);
-    if (dims != NULL) *dims = (uint16_t)n;
-    return argmax(scores, 4, action);
+    uint32_t local[NAVHD_DSP_MAX_N / 2u];
+    const uint64_t r = navhd_m4_infer(m, args, h_keep ? h_keep : local, scores);
+    *action = (uint8_t)r;
+    if (dims != NULL) *dims = (uint16_t)(r >> 32);
+    return NAVHD_OK;
 }
 
-__attribute__((always_inline)) static inline navhd_status_t
-infer_dsp_into(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores, uint8_t *action,
-               uint32_t *h_pairs)
+navhd_status_t navhd_infer_early(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores,
+                                 uint8_t *action, uint16_t *dims)
 {
-    if (shape_dk(m) != NAVHD_DK_8_4 || m->n > NAVHD_DSP_MAX_N) return NAVHD_ERR_BAD_LENGTH;
-    const uint32_t *h_end = h_pairs + m->n / 2u;
-    const uint32_t args[7] = {
-        navhd_pack16(s_q15[0], s_q15[1]), navhd_pack16(s_q15[2], s_q15[3]),
-        navhd_pack16(s_q15[4], s_q15[5]), navhd_pack16(s_q15[6], s_q15[7]),
-        2u * m->n, 16u - m->shift, m->shift,
-    };
-    navhd_m4_encode((const uint32_t *)(const void *)m->b_q, m->b_phase, h_pairs, args);
-    navhd_m4_score(h_pairs, h_pairs + m->fine_start / 2u, (const uint32_t *)(const void *)m->c_q,
-                   scores, h_end, m->fine_shift, m->k_q);
-    return argmax(scores, 4, action);
+    return infer_m4(m, s_q15, scores, action, dims, NULL);
 }
 
-NAVHD_NO_SPLIT navhd_status_t navhd_infer_dsp(const navhd_model_t *m,
-                                                      const int16_t *s_q15, int32_t *scores,
-                                                      uint8_t *action)
+navhd_status_t navhd_infer_dsp(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores,
+                               uint8_t *action)
 {
     uint32_t h_pairs[NAVHD_DSP_MAX_N / 2u];
-    return infer_dsp_into(m, s_q15, scores, action, h_pairs);
+    return infer_m4(m, s_q15, scores, action, NULL, h_pairs);
 }
 
 navhd_status_t navhd_infer_keep(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores,
                                 uint8_t *action, uint32_t *h_pairs)
 {
-    for (unsigned j = 0; j < 8u && j < m->d; ++j) {
-        if (s_q15[j] < 0) return NAVHD_ERR_BAD_VALUE;
-    }
-    return infer_dsp_into(m, s_q15, scores, action, h_pairs);
+    return infer_m4(m, s_q15, scores, action, NULL, h_pairs);
 }
 
 int navhd_model_supported(const navhd_model_t *model)
@@ -333,21 +313,18 @@ navhd_status_t navhd_infer(const navhd_model_t *model, const int16_t *s_q15, siz
 {
     if (d != model->d || k != model->k) return NAVHD_ERR_BAD_LENGTH;
 #if NAVHD_HAVE_DSP
-    /* The early-exit test before the input check, where it costs 2 instructions (in
-     * navhd_infer_dsp it cost 8: registers; the load shape_dk saves there pays for them):
-     * navhd_infer_early checks its input packed, 5 instructions instead of this loop's 48. */
-    if (model->ee_count && d == 8u && k == 4u)
-        return navhd_infer_early(model, s_q15, scores, action, NULL);
+    /* the SMLAD path checks the shape, then the inputs (packed: 5 instructions where the loop
+     * below takes 48), then runs the model's checkpoints if it has any */
+    if (!NAVHD_WITH_PORTABLE || (d == 8u && k == 4u))
+        return infer_m4(model, s_q15, scores, action, NULL, NULL);
 #endif
     for (size_t j = 0; j < d; ++j) {
         if (s_q15[j] < 0) return NAVHD_ERR_BAD_VALUE;
     }
-#if NAVHD_HAVE_DSP
-    if (d == 8u && k == 4u) return navhd_infer_dsp(model, s_q15, scores, action);
-#endif
 #if NAVHD_WITH_PORTABLE
     return navhd_infer_portable(model, s_q15, scores, action, NULL);
 #else
     return NAVHD_ERR_BAD_LENGTH;
 #endif
 }
+

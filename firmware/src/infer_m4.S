@@ -71,23 +71,20 @@ navhd_m4_encode:
     smlad   r6, \t, r9, r6
     .endm
 
-/* void navhd_m4_score(const uint32_t *h_pairs, const uint32_t *h_fine, const uint32_t *c_blocks,
- *                     int32_t scores[4], const uint32_t *h_end, uint32_t fine_shift,
- *                     const int32_t k_q[3]);
- * acc[a] = sum over blocks of SMLAD(SXTB16(c_a), h02) + SMLAD(SXTB16(c_a ror 8), h13), for the
- * 3 stored rows (12-byte blocks): the coarse blocks up to h_fine, the sums shifted left by
- * fine_shift, then the fine blocks up to h_end; scores[a] = acc[a] - k_q[a], and the 4th
- * action's score is minus the sum of the three (the implied row of C). */
-    .section .text.navhd_m4_score,"ax",%progbits  /* one section each: --gc-sections drops unused */
-    .global navhd_m4_score
-    .type navhd_m4_score, %function
+/* navhd_m4_sum (local calling convention, only navhd_m4_infer calls it):
+ *   r0 h_pairs, r1 h_fine, r2 c_blocks, r3 shift, r12 h_end or 0, r7 acc[3] (the caller's r7)
+ * acc[a] += sum over blocks of SMLAD(SXTB16(c_a), h02) + SMLAD(SXTB16(c_a ror 8), h13) for the
+ * 3 stored rows (12-byte blocks) over [h_pairs, h_fine); acc <<= shift; then, unless h_end is 0,
+ * the same over [h_fine, h_end) with no shift. One routine for a checkpoint's stretch (h_end 0)
+ * and for the rest of the sum (coarse blocks, the fine shift, fine blocks). Keeps r4-r11. */
+    .section .text.navhd_m4_sum,"ax",%progbits
+    .type navhd_m4_sum, %function
     .thumb_func
-navhd_m4_score:
-    push    {r3-r11, lr}
-    ldrd    lr, r7, [sp, #40]       /* h_end, fine_shift (stack arguments) */
-    movs    r4, #0
-    movs    r5, #0
-    movs    r6, #0
+navhd_m4_sum:
+    push    {r4-r11, lr}
+    mov     lr, r12
+    ldm     r7, {r4, r5, r6}
+    mov     r7, r3
 0:
     cmp     r0, r1
     beq     2f
@@ -95,52 +92,156 @@ navhd_m4_score:
     score_block r3
     cmp     r0, r1
     bne     1b
-2:  /* after the coarse part: shift, run on to h_end; after the fine part: shift by 0, stop.
-     * Low registers and flag-setting forms from here on: 16-bit encodings (flash). */
+2:  /* low registers and flag-setting forms: 16-bit encodings (flash) */
     lsls    r4, r7
     lsls    r5, r7
     lsls    r6, r7
+    cmp     lr, #0
+    beq     3f
+    mov     r1, lr                  /* the second sweep, to h_end, then no shift */
     movs    r7, #0
-    mov     r1, lr
     mov     lr, r7
-    cmp     r1, #0
-    bne     0b
-    ldr     r0, [sp, #48]           /* k_q */
-    ldm     r0, {r0, r1, r2}
-    subs    r4, r4, r0
-    subs    r5, r5, r1
-    subs    r6, r6, r2
-    adds    r7, r4, r5
-    adds    r7, r7, r6
-    negs    r7, r7
-    pop     {r3}
-    stm     r3, {r4, r5, r6, r7}
+    b       0b
+3:
+    ldr     r7, [sp, #12]           /* acc (r7 as pushed) */
+    stm     r7, {r4, r5, r6}
     pop     {r4-r11, pc}
-    .size navhd_m4_score, . - navhd_m4_score
-    .ltorg
+    .size navhd_m4_sum, . - navhd_m4_sum
 
-/* void navhd_m4_score_part(const uint32_t *h_pairs, const uint32_t *h_end,
- *                          const uint32_t *c_blocks, uint32_t acc[3]);
- * acc[a] += the sums of navhd_m4_score's loop over [h_pairs, h_end), no shift, no K: one stretch
- * of the early-exit path (infer.c, navhd_infer_early), 4 instructions per dimension as there and
- * 6 around. */
-    .section .text.navhd_m4_score_part,"ax",%progbits
-    .global navhd_m4_score_part
-    .type navhd_m4_score_part, %function
+/* navhd_model_t offsets the driver reads (infer.c checks them with _Static_assert) */
+    .equ    M_N, 8
+    .equ    M_FINE, 10
+    .equ    M_FINE_SHIFT, 13
+    .equ    M_B_Q, 24
+    .equ    M_B_PHASE, 28
+    .equ    M_C_Q, 32
+    .equ    M_K_Q, 36
+    .equ    M_EE_DIMS, 40
+    .equ    M_EE_TABLE, 44
+
+/* uint64_t navhd_m4_infer(const navhd_model_t *m, uint32_t args[7], uint32_t *h_pairs,
+ *                         int32_t scores[4]);
+ * The SMLAD path of navhd_infer (infer.c has its C model and the algorithm): m shape-checked
+ * (d = 8, k = 4, n <= NAVHD_DSP_MAX_N); args as navhd_m4_encode's, except that args[4] holds the
+ * checkpoints to test on entry (0: the full path) and is then overwritten; h_pairs n/2 words.
+ * Stretch by stretch [done, end): encode into h_pairs from its start, sum into scores[0..2] (the
+ * sums, wrapping), test the checkpoint (navhd_m4_check); after the last one the rest in one
+ * stretch (the fine part's shift inside). scores = (sums << sc) - K, scores[3] minus the others
+ * (sc = fine_shift at a stop before fine_start, else 0). Returns the action (a stop's leader, or
+ * the argmax, first on ties) in r0 and the dimensions summed in r1.
+ * r4 m, r5 args, r6 h_pairs, r7 scores, r8 done, r9 checkpoint, r10 checkpoints, r11 its table */
+    .section .text.navhd_m4_infer,"ax",%progbits
+    .global navhd_m4_infer
+    .type navhd_m4_infer, %function
     .thumb_func
-navhd_m4_score_part:
-    push    {r4-r11, lr}
-    ldm     r3, {r4, r5, r6}
-    cmp     r0, r1
+navhd_m4_infer:
+    push    {r3-r11, lr}             /* r3: sp stays 8-aligned */
+    mov     r4, r0
+    mov     r5, r1
+    mov     r6, r2
+    mov     r7, r3
+    ldr     r10, [r5, #16]
+    movs    r0, #0
+    movs    r1, #0
+    movs    r2, #0
+    stm     r7, {r0, r1, r2}
+    mov     r8, r0
+    mov     r9, r0
+    ldr     r11, [r4, #M_EE_TABLE]
+1:  /* end = ee_dims[checkpoint], or n after the last */
+    ldrh    r0, [r4, #M_N]
+    cmp     r9, r10
+    itt     lo
+    ldrlo   r1, [r4, #M_EE_DIMS]
+    ldrhlo  r0, [r1, r9, lsl #1]
+    subs    r0, r0, r8
+    lsls    r0, r0, #1              /* bytes of h for the stretch (2 a dimension) */
+    str     r0, [r5, #16]
+    ldr     r0, [r4, #M_B_Q]
+    add     r0, r0, r8, lsl #4
+    ldr     r1, [r4, #M_B_PHASE]
+    add     r1, r1, r8, lsl #1
+    mov     r2, r6
+    mov     r3, r5
+    bl      navhd_m4_encode
+    /* h_fine = h + 2 min(f, len) bytes with f = fine_start - done (>= 0: checkpoints lie in the
+     * coarse part or at its end); shifted there if it is fine_start and f > 0 (a prefix that
+     * reached fine_start was shifted at its checkpoint) */
+    ldr     r2, [r5, #16]           /* 2 len */
+    ldrh    r1, [r4, #M_FINE]
+    subs    r1, r1, r8
+    lsls    r1, r1, #1              /* 2 f */
+    mov     r3, #0
     beq     2f
-1:
-    score_block r7
-    cmp     r0, r1
-    bne     1b
+    cmp     r1, r2
+    ite     ls
+    ldrbls  r3, [r4, #M_FINE_SHIFT]
+    movhi   r1, r2
 2:
-    stm     r3, {r4, r5, r6}
-    pop     {r4-r11, pc}
-    .size navhd_m4_score_part, . - navhd_m4_score_part
+    add     r1, r1, r6              /* h_fine */
+    cmp     r9, r10                 /* a checkpoint's stretch: one sweep; the rest: two */
+    ite     lo
+    movlo   r12, #0
+    addhs   r12, r2, r6
+    ldr     r2, [r4, #M_C_Q]
+    add     r2, r2, r8
+    add     r2, r2, r8, lsl #1      /* C of the stretch: 3 bytes a dimension */
+    mov     r0, r6
+    bl      navhd_m4_sum
+    ldr     r0, [r5, #16]
+    add     r8, r8, r0, lsr #1      /* done = end */
+    cmp     r9, r10
+    bhs     4f
+    mov     r0, r7
+    mov     r1, r11
+    bl      navhd_m4_check
+    add     r9, r9, #1
+    add     r11, r11, #80           /* o[4], T[4][4] */
+    cmp     r0, #0
+    blt     1b
+    /* a stop: the partial scores, in fine units (sc = fine_shift) while done < fine_start */
+    ldrh    r1, [r4, #M_FINE]
+    ldrb    r2, [r4, #M_FINE_SHIFT]
+    cmp     r8, r1
+    it      hs
+    movhs   r2, #0
+    b       5f
+4:
+    movs    r2, #0
+    mov     r0, #-1                 /* the argmax below */
+5:
+    ldr     r3, [r4, #M_K_Q]
+    ldm     r7, {r4, r5, r6}
+    lsls    r4, r2
+    lsls    r5, r2
+    lsls    r6, r2
+    ldm     r3, {r1, r2, r3}
+    subs    r4, r4, r1
+    subs    r5, r5, r2
+    subs    r6, r6, r3
+    adds    r3, r4, r5
+    adds    r3, r3, r6
+    rsb     r9, r3, #0              /* the implied row's score */
+    stm     r7, {r4, r5, r6, r9}
+    cmp     r0, #0
+    bge     6f
+    movs    r0, #0                  /* argmax, first on ties */
+    mov     r1, r4
+    cmp     r5, r1
+    itt     gt
+    movgt   r1, r5
+    movgt   r0, #1
+    cmp     r6, r1
+    itt     gt
+    movgt   r1, r6
+    movgt   r0, #2
+    cmp     r9, r1
+    it      gt
+    movgt   r0, #3
+6:
+    mov     r1, r8
+    pop     {r3-r11, pc}
+    .size navhd_m4_infer, . - navhd_m4_infer
 
 /* int32_t navhd_m4_check(const uint32_t acc[3], const int32_t rec[20]);
  * One early-exit checkpoint's test (model.h, format 3; infer.c has its C model): acc_3 =

@@ -17,8 +17,8 @@ from navhd.export import fixed_point as fp
 from navhd.export.golden import early_models
 
 pytestmark = pytest.mark.firmware
-MODEL, SCORES, INPUT, ACTION, DIMS, BLOB = (0x20010000, 0x20010100, 0x20010200, 0x20010300,
-                                            0x20010310, 0x20012000)
+MODEL, SCORES, INPUT, ACTION, ARGS, BLOB, H = (0x20010000, 0x20010100, 0x20010200, 0x20010300,
+                                               0x20010320, 0x20012000, 0x20014000)
 
 
 def _runner():
@@ -41,6 +41,22 @@ def _infer(runner, s: np.ndarray) -> tuple[np.ndarray, int, int]:
     return got, runner.uc.mem_read(ACTION, 1)[0], count.instructions
 
 
+def _driver(runner, model: fp.FixedPointNavHD, s: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """navhd_m4_infer, the assembly behind navhd_infer (infer_m4.S), called directly: (scores,
+    action in r0, dimensions summed in r1). navhd_infer_early, its C wrapper with the same
+    answer, is not linked into the image (nothing there asks for the dimensions)."""
+    from unicorn.arm_const import UC_ARM_REG_R1
+
+    u = s.astype(np.int64) & 0xFFFF
+    args = [int(u[j] | u[j + 1] << 16) for j in range(0, 8, 2)]
+    count = 0 if model.early_exit is None else model.early_exit.count
+    args += [count, 16 - model.shift, model.shift]
+    runner.uc.mem_write(ARGS, struct.pack("<7I", *args))
+    action = runner.call("navhd_m4_infer", (MODEL, ARGS, H, SCORES)).result
+    got = np.frombuffer(bytes(runner.uc.mem_read(SCORES, 16)), dtype="<i4")
+    return got, action, runner.uc.reg_read(UC_ARM_REG_R1)
+
+
 def test_early_exit_bit_exact_under_unicorn():
     runner = _runner()
     name, model, inputs = early_models()[0]
@@ -53,10 +69,8 @@ def test_early_exit_bit_exact_under_unicorn():
         got, action, instructions = _infer(runner, s)
         assert np.array_equal(got, ws) and action == wa
         counts.setdefault(int(wd), set()).add(instructions)
-        runner.uc.mem_write(INPUT, s.astype("<i2").tobytes())
-        assert runner.call_args("navhd_infer_early", (MODEL, INPUT, SCORES, ACTION),
-                                stack_args=(DIMS,)) == 0
-        assert struct.unpack("<H", bytes(runner.uc.mem_read(DIMS, 2)))[0] == wd
+        got, action, dims = _driver(runner, model, s)
+        assert np.array_equal(got, ws) and action == wa and dims == wd
     # the work is the dimensions summed: fewer dimensions, fewer instructions; a stop at 32
     # dimensions under 900 (846 measured), a full sum past two checkpoints at most 2 x 120 above
     # the full path (firmware/README.md)
@@ -65,6 +79,48 @@ def test_early_exit_bit_exact_under_unicorn():
     _load(runner, fp.from_blob(shipped_blob()))
     full = max(_infer(runner, s)[2] for s in inputs[:8])
     assert max(counts[256]) <= full + 2 * 120
+
+
+def _with_tables(model: fp.FixedPointNavHD, s: np.ndarray, dims: tuple[int, ...],
+                 quantiles: tuple[float, ...]) -> fp.FixedPointNavHD:
+    """The model with checkpoints at dims, each table one threshold: that quantile of the
+    inputs' top-2 margins of the partial scores there (stops at each, and full sums)."""
+    from navhd.export.early_exit import to_table
+
+    h = fp.sin_features(model, s)
+    tables = []
+    for m, q in zip(dims, quantiles, strict=True):
+        p = np.sort(fp.partial_scores(model, fp.checkpoint_acc(model, h, m), m), axis=1)
+        t = float(np.quantile(p[:, -1] - p[:, -2], q))
+        tables.append(to_table(model, m, np.full((model.k, model.k), t)))
+    return replace(model, early_exit=fp.EarlyExit(fp.RULE_STAT, np.array(dims),
+                                                  np.array(tables)))
+
+
+def test_early_exit_edges_under_unicorn():
+    """The assembly driver where its branches part: a checkpoint at fine_start (shifted there,
+    not again after it), no fine part, four checkpoints, no shift, a checkpoint past the fine
+    part's start of another split; scores, action and dimensions as the reference's."""
+    runner = _runner()
+    _, base, inputs = early_models()[0]
+    for fine_start, fine_shift, dims, quantiles in (
+            (64, 2, (32, 64), (0.5, 0.2)),
+            (32, 2, (32,), (0.3,)),
+            (256, 2, (32, 64, 128, 200), (0.6, 0.4, 0.2, 0.1)),
+            (128, 0, (16, 64, 128), (0.5, 0.3, 0.1)),
+            (192, 3, (48,), (0.5,))):
+        model = replace(base, fine_start=fine_start, fine_shift=fine_shift, early_exit=None)
+        model.k_q = fp.fold_k(model.c_q, model.b_phase, model.c_weights())
+        fp.check_score_range(model)
+        model = _with_tables(model, inputs, dims, quantiles)
+        _load(runner, model)
+        want_s, want_a, want_d = fp.infer_early(model, inputs)
+        assert len(set(want_d.tolist())) >= 2, fine_start
+        for s, ws, wa, wd in zip(inputs, want_s, want_a, want_d, strict=True):
+            got, action, _ = _infer(runner, s)
+            assert np.array_equal(got, ws) and action == wa, (fine_start, dims)
+            got, action, summed = _driver(runner, model, s)
+            assert np.array_equal(got, ws) and action == wa and summed == wd, (fine_start, dims)
 
 
 def test_no_checkpoint_costs_the_full_path():
