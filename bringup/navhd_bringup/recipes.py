@@ -7,6 +7,8 @@
   randomized worlds of the validation seeds (seed + 10_000: never a training or a test seed,
   never a held-out profile), and evaluation-based checkpoint selection: `best.pt` beside
   `model.pt`, by SELECTION_RULE, declared here before any run.
+- `robust-select`, `robust-mix`: robust's validation and selection over the paper's nominal
+  training, or over training worlds half nominal and half randomized (`randomized-mix`).
 
 A recipe sets defaults: `--profile` and `--set` on the command line still win (and the run's
 config.yaml records the recipe, its settings and what was overridden).
@@ -49,6 +51,18 @@ RECIPES: dict[str, Recipe] = {
         name="robust", profile="randomized", eval_profile="randomized", select_best=True,
         doc="domain randomization, validation on randomized worlds of validation seeds, "
             "best.pt by the pre-declared rule"),
+    # Variants of `robust`, measured against it (docs/ROBUST.md, "Variants of the robust
+    # recipe"): its policies stop improving after ~1,000 episodes in randomized worlds, where
+    # the paper's keep climbing in nominal. Each keeps robust's validation and selection.
+    "robust-select": Recipe(
+        name="robust-select", profile="nominal", eval_profile="randomized", select_best=True,
+        doc="the paper's training in the nominal world, validation on randomized worlds of "
+            "validation seeds, best.pt by the pre-declared rule"),
+    "robust-mix": Recipe(
+        name="robust-mix", profile="randomized-mix", eval_profile="randomized",
+        select_best=True,
+        doc="half the training episodes nominal, half randomized; validation and best.pt "
+            "as robust"),
 }
 
 

@@ -324,6 +324,8 @@ def test_recipe_is_read_from_the_run_id():
     for run, model, recipe in [("navhd-s0", "navhd", "paper"),
                                ("navhd-d108-s3", "navhd", "paper"),
                                ("navhd-robust-s2", "navhd", "robust"),
+                               ("navhd-robust-mix-s2", "navhd", "robust-mix"),
+                               ("navhd-robust-select-d108-s0", "navhd", "robust-select"),
                                ("dnn-qual-robust-d108-s1", "dnn-qual", "robust"),
                                ("navhd-notrig-s4", "navhd-notrig", "paper")]:
         assert recipe_of({"run": run, "model": model}) == recipe, run

@@ -248,6 +248,14 @@ RANDOMIZED = dataclasses.replace(NOMINAL, name="randomized", extras={"randomize"
 latency, motor gains and chaser behaviour from the ranges in `navhd_sim.randomize`; the other
 fields are nominal's."""
 
+RANDOMIZED_MIX = dataclasses.replace(
+    NOMINAL, name="randomized-mix", extras={"randomize": True, "nominal_fraction": 0.5})
+"""`randomized` with half of the episodes in the nominal world (vector env only): each reset
+first draws whether the episode is nominal (probability `nominal_fraction`) and only otherwise
+draws a randomized world. Measured because the robust recipe's policies, trained in randomized
+worlds alone, stop improving after ~1,000 episodes where the paper's keep climbing
+(docs/ROBUST.md, "Variants of the robust recipe")."""
+
 # Held-out test worlds (docs/ROBUST.md), fixed before any tuning of the robust recipe: never
 # trained on, never used to select a checkpoint; tested with seeds from
 # navhd_bringup.experiments.schema.TEST_SEED_BASE. Each leaves the randomization ranges on
@@ -278,8 +286,8 @@ HELDOUT = {
 }
 
 PROFILES: dict[str, SimConfig] = {"nominal": NOMINAL, "field": FIELD, "randomized": RANDOMIZED,
-                                  **HELDOUT}
-"""Every named profile; `randomized` runs only in the vector env."""
+                                  "randomized-mix": RANDOMIZED_MIX, **HELDOUT}
+"""Every named profile; `randomized` and `randomized-mix` run only in the vector env."""
 
 
 def get_profile(name: str | SimConfig = "nominal", **overrides) -> SimConfig:

@@ -102,8 +102,14 @@ class RandomizedWorlds:
         self.max_range = self.worlds[0].max_range
 
     def reset(self, indices: np.ndarray | list[int], rng: np.random.Generator) -> None:
+        # `randomized-mix`: one more draw per reset, only when the profile asks for nominal
+        # episodes, so `randomized` keeps its stream (and its runs) bit for bit
+        nominal_fraction = float(self.base.extras.get("nominal_fraction", 0.0))
         for i in np.asarray(indices, dtype=np.int64).tolist():
-            cfg = sample_config(self.base, rng)
+            if nominal_fraction > 0.0 and rng.random() < nominal_fraction:
+                cfg = self.base
+            else:
+                cfg = sample_config(self.base, rng)
             world = OneWorld(cfg, self.layout)
             world.reset([0], rng)
             self.worlds[i], self.configs[i] = world, cfg

@@ -8,9 +8,10 @@ from navhd_sim.randomize import CHOICES, INTEGERS, UNIFORM, sample_config
 from navhd_sim.vector_env import VectorMicrobotEnv
 
 
-def _episode_configs(seed: int, num_envs: int = 4, steps: int = 300) -> list:
+def _episode_configs(seed: int, num_envs: int = 4, steps: int = 300,
+                     profile: str = "randomized") -> list:
     """Every sub-env's config at each of its resets, in the order they happened."""
-    env = VectorMicrobotEnv(num_envs, profile="randomized", seed=seed)
+    env = VectorMicrobotEnv(num_envs, profile=profile, seed=seed)
     env.reset(seed=seed)
     seen = list(env.worlds.configs)
     rng = np.random.default_rng(0)  # the actions' own generator: fixed, not the env's
@@ -56,6 +57,19 @@ def test_episodes_differ_and_the_seed_repeats_them():
     keys = {(c.arena_width, c.chase_speed) for c in first}
     assert len(keys) == len(first)  # every episode got a world of its own
     assert first[: len(other)] != other[: len(first)]
+
+
+def test_the_mix_plays_about_half_its_episodes_in_the_nominal_world():
+    base = get_profile("randomized-mix")
+    configs = _episode_configs(5, num_envs=8, steps=1500, profile="randomized-mix")
+    nominal = [c for c in configs if c == base]  # the profile's own values: no draw
+    assert len(configs) > 40
+    assert 0.3 < len(nominal) / len(configs) < 0.7, (len(nominal), len(configs))
+    drawn = [c for c in configs if c != base]
+    assert len({(c.arena_width, c.chase_speed) for c in drawn}) == len(drawn)
+    assert configs == _episode_configs(5, num_envs=8, steps=1500, profile="randomized-mix")
+    with pytest.raises(ValueError, match="vector env"):
+        MicrobotEnv(profile="randomized-mix")
 
 
 def test_randomized_episodes_run_in_their_own_worlds():

@@ -26,6 +26,24 @@ stages:
     episodes: 3000
     eval_every: 100
     eval_episodes: 20
+  # variants of the robust recipe (docs/ROBUST.md, "Variants of the robust recipe"), added
+  # after the first pass showed robust's validation flat after ~1,000 episodes
+  - kind: dqn
+    name: robust-select
+    recipe: robust-select
+    models: [navhd]
+    seeds: [0, 1, 2, 3, 4]
+    episodes: 3000
+    eval_every: 100
+    eval_episodes: 20
+  - kind: dqn
+    name: robust-mix
+    recipe: robust-mix
+    models: [navhd]
+    seeds: [0, 1, 2, 3, 4]
+    episodes: 3000
+    eval_every: 100
+    eval_episodes: 20
   - {kind: test, name: nominal, episodes: 50, profile: nominal, policy: float}
   - {kind: test, name: field, episodes: 50, profile: field, policy: float}
   - {kind: test, name: heldout-wide, episodes: 50, profile: heldout-wide, policy: float}

@@ -28,10 +28,11 @@ ORACLE_POLICY = "oracle"
 
 def recipe_of(row: Row) -> str:
     """A row's training recipe, from its run id (spec.run_id: "navhd-s0", "navhd-d108-s0",
-    "navhd-robust-s0", "navhd-robust-d108-s0"); the CSVs name it nowhere else."""
+    "navhd-robust-s0", "navhd-robust-d108-s0", "navhd-robust-mix-s0"); the CSVs name it nowhere
+    else."""
     parts = [p for p in str(row["run"])[len(str(row["model"])):].split("-") if p][:-1]
     named = [p for p in parts if not (p[:1] == "d" and p[1:].isdigit())]
-    return named[0] if named else PAPER_RECIPE
+    return "-".join(named) if named else PAPER_RECIPE
 BORROW_FROM = "fig4a"
 """Where a figure without NavHD runs of its own (4c, 4d) takes its NavHD curves from."""
 
