@@ -62,17 +62,24 @@ def memory(elf: Path) -> dict[str, int]:
 
 
 def call_graph(target_dir: Path) -> tuple[dict[str, int], dict[str, set[str]]]:
-    """Static frame sizes and call edges from GCC's .ci files, plus the assembly's frames."""
+    """Static frame sizes and call edges from GCC's .ci files, plus the assembly's frames. The
+    LTO build writes one per link (ltrans*.ci, its names prefixed with the partition's object:
+    dropped, as LTO gives colliding static names suffixes of their own); its compile steps
+    write none, except for the sources outside LTO."""
     frames: dict[str, int] = {}
     edges: dict[str, set[str]] = {}
+
+    def name(title: str) -> str:
+        return re.sub(r"^.*\.ltrans\d+\.o:", "", title)
+
     for ci in target_dir.rglob("*.ci"):
         text = ci.read_text()
-        for name, size in re.findall(r'node: \{ title: "([^"]+)" label: "[^"]*\\n(\d+) bytes',
-                                     text):
-            frames[name] = max(frames.get(name, 0), int(size))
+        for title, size in re.findall(r'node: \{ title: "([^"]+)" label: "[^"]*\\n(\d+) bytes',
+                                      text):
+            frames[name(title)] = max(frames.get(name(title), 0), int(size))
         for src, dst in re.findall(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"',
                                    text):
-            edges.setdefault(src, set()).add(dst)
+            edges.setdefault(name(src), set()).add(name(dst))
     asm = (REPO / "firmware" / "src" / "infer_m4.S").read_text()
     # the assembly's own calls (navhd_m4_infer drives the encoder, the sums and the test)
     for name, body in re.findall(r"\n(navhd_m4_\w+):\n(.*?)\.size", asm, re.S):
@@ -310,7 +317,8 @@ def main() -> int:
     learning = measure_adapt(inputs)
     image = memory(BUILD / "navhd_fw.elf")
     frames, edges = call_graph(BUILD / "CMakeFiles" / "navhd_fw.dir")
-    image["stack_static"] = worst_stack("main", frames, edges)
+    # from the reset vector: in the LTO build main is inlined into Reset_Handler
+    image["stack_static"] = worst_stack("Reset_Handler", frames, edges)
     image["ram"] = image["data"] + image["bss"] + image["stack_static"]
     # the same application built without on-board learning (NAVHD_WITH_ADAPT=0)
     image["without_learning"] = memory(BUILD / "navhd_fw_lite.elf")

@@ -9,20 +9,25 @@
 static navhd_model_t model;
 #if NAVHD_BENCH_ADAPT
 #include "navhd/adapt.h"
-navhd_adapt_t bench_ad; /* its size is the learner's RAM */
-int8_t *bench_c; /* where the harness reads the adapted C (set by bench_setup) */
-uint8_t bench_up = 1, bench_down = 0, bench_rate = 16, bench_max_step = 2;
+__attribute__((used)) navhd_adapt_t bench_ad; /* its size is the learner's RAM */
+/* where the harness reads the adapted C (set by bench_setup), and the update's arguments it
+ * writes (`used`: as the harness variables below) */
+__attribute__((used)) int8_t *bench_c;
+__attribute__((used)) uint8_t bench_up = 1, bench_down = 0, bench_rate = 16, bench_max_step = 2;
 #endif
 #else
 #include "bench_models.h"
 #include "navhd/baselines.h"
 #endif
 
-/* The harness writes the input and reads the result through these symbols. */
-int16_t bench_input[16] = {1200, 30000, 32767, 500, 8000, 16000, 24000, 4000};
-int32_t bench_scores[8];
-uint8_t bench_action;
-int32_t bench_status;
+/* The harness writes the input and reads the result through these symbols. `used`: in the LTO
+ * build GCC would otherwise fold the input's reads into its initial values (nothing in the
+ * program writes it) and drop the results (nothing reads them). */
+#define BENCH_IO __attribute__((used))
+BENCH_IO int16_t bench_input[16] = {1200, 30000, 32767, 500, 8000, 16000, 24000, 4000};
+BENCH_IO int32_t bench_scores[8];
+BENCH_IO uint8_t bench_action;
+BENCH_IO int32_t bench_status;
 
 __attribute__((noinline, used)) void bench_setup(void)
 {

@@ -41,8 +41,10 @@ static inline int32_t move(int8_t *blk, uint32_t row, int32_t d, int32_t w, int3
 
 /* One sweep of the update: with commit 0 it only sums how l1 and K would change, with commit 1
  * it also writes C. Both compute the same numbers, so a refused update writes nothing. |dk|
- * stays below n * 2^fine_shift * MAX_STEP * SIN_PEAK < 2^31. */
-static void sweep(const navhd_model_t *m, int8_t *c_q, const uint32_t *h_pairs, uint8_t up,
+ * stays below n * 2^fine_shift * MAX_STEP * SIN_PEAK < 2^31. NAVHD_NOIPA: the LTO build's
+ * clone of it for the model's known address took 213 instructions more per update (31,546 ->
+ * 31,759 mean, bench_adapt); kept whole it takes 31,514, for 20 B of navhd_fw. */
+static NAVHD_NOIPA void sweep(const navhd_model_t *m, int8_t *c_q, const uint32_t *h_pairs, uint8_t up,
                   uint8_t down, uint8_t rate, uint8_t max_step, int commit, int32_t *dk,
                   int32_t *dl1)
 {

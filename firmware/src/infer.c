@@ -242,14 +242,6 @@ static uint64_t navhd_m4_infer(const navhd_model_t *m, uint32_t args[7], uint32_
 }
 #endif
 
-/* noipa: GCC -Os would otherwise split this function in two (an extra call per inference).
- * Clang has no such attribute and no such split. */
-#if defined(__GNUC__) && !defined(__clang__)
-#define NAVHD_NO_SPLIT __attribute__((noipa))
-#else
-#define NAVHD_NO_SPLIT
-#endif
-
 /* d and k in one load (they lie side by side, 4-aligned). */
 static inline uint32_t shape_dk(const navhd_model_t *m)
 {
@@ -262,11 +254,11 @@ _Static_assert(offsetof(navhd_model_t, k) == offsetof(navhd_model_t, d) + 2u &&
 #define NAVHD_DK_8_4 (8u | 4u << 16) /* little-endian */
 
 /* The one SMLAD path behind navhd_infer, navhd_infer_early, navhd_infer_dsp and
- * navhd_infer_keep (one copy instead of three: flash). h_keep NULL: the model's own
- * checkpoints, h on the stack; else the full path into h_keep. */
-static NAVHD_NO_SPLIT navhd_status_t infer_m4(const navhd_model_t *m, const int16_t *s_q15,
-                                              int32_t *scores, uint8_t *action, uint16_t *dims,
-                                              uint32_t *h_keep)
+ * navhd_infer_keep (one copy instead of three: flash; the board build keeps GCC -Os from
+ * splitting it in two, firmware/cmake/board.cmake). h_keep NULL: the model's own checkpoints,
+ * h on the stack; else the full path into h_keep. */
+static navhd_status_t infer_m4(const navhd_model_t *m, const int16_t *s_q15, int32_t *scores,
+                               uint8_t *action, uint16_t *dims, uint32_t *h_keep)
 {
     if (shape_dk(m) != NAVHD_DK_8_4 || m->n > NAVHD_DSP_MAX_N) return NAVHD_ERR_BAD_LENGTH;
     uint32_t args[7] = {
@@ -308,8 +300,8 @@ int navhd_model_supported(const navhd_model_t *model)
     return model->d == 8u && model->k == 4u && model->n <= NAVHD_DSP_MAX_N;
 }
 
-navhd_status_t navhd_infer(const navhd_model_t *model, const int16_t *s_q15, size_t d,
-                           int32_t *scores, size_t k, uint8_t *action)
+NAVHD_NOIPA navhd_status_t navhd_infer(const navhd_model_t *model, const int16_t *s_q15,
+                                       size_t d, int32_t *scores, size_t k, uint8_t *action)
 {
     if (d != model->d || k != model->k) return NAVHD_ERR_BAD_LENGTH;
 #if NAVHD_HAVE_DSP

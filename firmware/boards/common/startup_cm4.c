@@ -44,7 +44,10 @@ void Reset_Handler(void)
     for (uint32_t *dst = &_sbss; dst < &_ebss;) *dst++ = 0;
     /* CP10 and CP11 full access: the loop converts ranges and scores with the FPU. */
     *(volatile uint32_t *)0xE000ED88u |= 0xFu << 20;
-    __asm volatile("dsb\n\tisb");
+    /* "memory": a compiler barrier too. In the LTO build main is inlined here, and to GCC the
+     * loops above write only _sdata and _sbss, so nothing else tells it that main's reads and
+     * writes of .data and .bss must come after them. */
+    __asm volatile("dsb\n\tisb" ::: "memory");
     (void)main();
     for (;;) {
     }

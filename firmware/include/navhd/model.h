@@ -78,6 +78,15 @@
 #define NAVHD_SIN_LERP_BITS 5u /**< pieces per half-turn = 2^5 (infer_m4.S hard-codes it) */
 #define NAVHD_SIN_LERP_SIZE (1u << NAVHD_SIN_LERP_BITS)
 
+/** Keeps a function whole under its own name, neither inlined nor cloned (GCC's noipa), also in
+ *  the LTO build: on the entry points the unicorn tests and bench/bench_firmware.py call by
+ *  symbol in the images. */
+#if defined(__GNUC__) && !defined(__clang__)
+#define NAVHD_NOIPA __attribute__((noipa))
+#else
+#define NAVHD_NOIPA
+#endif
+
 /** Range sentinels in millimetres (REP 117). */
 #define NAVHD_RANGE_TOO_CLOSE 0u     /**< -Inf: nearer than min_range */
 #define NAVHD_RANGE_MAX_MM 65533u    /**< largest finite range carried */
@@ -144,7 +153,8 @@ size_t navhd_blob_size(uint16_t n, uint16_t d, uint16_t k);
  * @param blob 4-byte aligned
  * @return NAVHD_OK or NAVHD_ERR_BAD_MODEL (model left untouched)
  */
-navhd_status_t navhd_model_parse(navhd_model_t *model, const uint8_t *blob, size_t len);
+NAVHD_NOIPA navhd_status_t navhd_model_parse(navhd_model_t *model, const uint8_t *blob,
+                                          size_t len);
 
 /**
  * @brief Range in metres (float32 from RangeArray) to millimetres with REP 117 sentinels.
@@ -170,8 +180,8 @@ int16_t navhd_normalize_q15(uint16_t mm, uint16_t max_mm);
  * @return NAVHD_OK, NAVHD_ERR_BAD_LENGTH on a shape mismatch, NAVHD_ERR_BAD_VALUE on an input
  *         outside 0..32767
  */
-navhd_status_t navhd_infer(const navhd_model_t *model, const int16_t *s_q15, size_t d,
-                           int32_t *scores, size_t k, uint8_t *action);
+NAVHD_NOIPA navhd_status_t navhd_infer(const navhd_model_t *model, const int16_t *s_q15,
+                                       size_t d, int32_t *scores, size_t k, uint8_t *action);
 
 /** The portable C path (always built; navhd_infer uses the DSP path when it can), early exit
  *  included. dims: out, the dimensions summed (n, or the checkpoint it stopped at); may be
