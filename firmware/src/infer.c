@@ -130,8 +130,8 @@ void navhd_m4_encode(const uint32_t *b_rows, const uint16_t *b_phase, uint32_t *
 uint64_t navhd_m4_infer(const navhd_model_t *m, uint32_t args[7], uint32_t *h_pairs,
                         int32_t scores[4]);
 /* the offsets navhd_m4_infer reads (M_* in infer_m4.S) */
-_Static_assert(offsetof(navhd_model_t, n) == 8 && offsetof(navhd_model_t, fine_start) == 10 &&
-                   offsetof(navhd_model_t, fine_shift) == 13 &&
+_Static_assert(offsetof(navhd_model_t, n) == 4 && offsetof(navhd_model_t, fine_start) == 8 &&
+                   offsetof(navhd_model_t, fine_shift) == 11 &&
                    offsetof(navhd_model_t, b_q) == 24 && offsetof(navhd_model_t, b_phase) == 28 &&
                    offsetof(navhd_model_t, c_q) == 32 && offsetof(navhd_model_t, k_q) == 36 &&
                    offsetof(navhd_model_t, ee_dims) == 40 &&
@@ -242,16 +242,16 @@ static uint64_t navhd_m4_infer(const navhd_model_t *m, uint32_t args[7], uint32_
 }
 #endif
 
-/* d and k in one load (they lie side by side, 4-aligned). */
+/* d and k in one load (they lie side by side, 2-aligned). */
 static inline uint32_t shape_dk(const navhd_model_t *m)
 {
-    uint32_t dk;
-    __builtin_memcpy(&dk, &m->d, 4);
+    uint16_t dk;
+    __builtin_memcpy(&dk, &m->d, 2);
     return dk;
 }
-_Static_assert(offsetof(navhd_model_t, k) == offsetof(navhd_model_t, d) + 2u &&
-               offsetof(navhd_model_t, d) % 4u == 0, "d and k side by side");
-#define NAVHD_DK_8_4 (8u | 4u << 16) /* little-endian */
+_Static_assert(offsetof(navhd_model_t, k) == offsetof(navhd_model_t, d) + 1u &&
+               offsetof(navhd_model_t, d) % 2u == 0, "d and k side by side");
+#define NAVHD_DK_8_4 (8u | 4u << 8) /* little-endian */
 
 /* The one SMLAD path behind navhd_infer, navhd_infer_early, navhd_infer_dsp and
  * navhd_infer_keep (one copy instead of three: flash; the board build keeps GCC -Os from

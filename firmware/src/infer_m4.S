@@ -109,9 +109,9 @@ navhd_m4_sum:
     .size navhd_m4_sum, . - navhd_m4_sum
 
 /* navhd_model_t offsets the driver reads (infer.c checks them with _Static_assert) */
-    .equ    M_N, 8
-    .equ    M_FINE, 10
-    .equ    M_FINE_SHIFT, 13
+    .equ    M_N, 4
+    .equ    M_FINE, 8
+    .equ    M_FINE_SHIFT, 11
     .equ    M_B_Q, 24
     .equ    M_B_PHASE, 28
     .equ    M_C_Q, 32

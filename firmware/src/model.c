@@ -16,6 +16,12 @@ typedef struct {
     float score_scale;
 } blob_header_t;
 _Static_assert(sizeof(blob_header_t) == NAVHD_BLOB_HEADER, "blob header layout");
+#define SAME_AT(field) \
+    (offsetof(navhd_model_t, field) == offsetof(blob_header_t, field) - 8u)
+_Static_assert(SAME_AT(version) && SAME_AT(n) && SAME_AT(d) && SAME_AT(k) && SAME_AT(fine_start) &&
+                   SAME_AT(shift) && SAME_AT(fine_shift) && SAME_AT(score_scale) &&
+                   offsetof(navhd_model_t, score_scale) == 12u,
+               "navhd_model_t starts as the blob header's bytes 8..23");
 
 static size_t align4(size_t x) { return (x + 3u) & ~(size_t)3u; }
 
@@ -67,14 +73,7 @@ navhd_status_t navhd_model_parse(navhd_model_t *model, const uint8_t *blob, size
     for (uint16_t j = 0; j < d; ++j) {
         if (max_range[j] == 0 || max_range[j] > NAVHD_RANGE_MAX_MM) return NAVHD_ERR_BAD_MODEL;
     }
-    model->version = h->version;
-    model->n = n;
-    model->d = d;
-    model->k = k;
-    model->shift = h->shift;
-    model->fine_start = h->fine_start;
-    model->fine_shift = h->fine_shift;
-    model->score_scale = h->score_scale;
+    __builtin_memcpy(model, &h->version, 16); /* version .. score_scale, as laid out */
     model->max_range_mm = max_range;
     const uint8_t *p = blob + NAVHD_BLOB_HEADER + align4(2u * d);
     model->b_q = (const int16_t *)(const void *)p;

@@ -114,14 +114,16 @@ static inline int32_t navhd_sin_q14(uint32_t phase)
 
 /** A parsed model: pointers into the blob it came from (which must outlive it). */
 typedef struct {
+    /* version .. score_scale: bytes 8..23 of the blob header as they lie there (parse copies
+     * them in one go) */
     uint32_t version;
-    uint16_t d, k;                /**< adjacent and 4-aligned: the SMLAD path checks both at once */
     uint16_t n;
+    uint8_t d, k;                 /**< adjacent: the SMLAD path checks both at once */
     uint16_t fine_start;          /**< first dimension of the fine part */
     uint8_t shift;
     uint8_t fine_shift;           /**< the coarse part's sums are shifted left by this */
-    uint8_t ee_count;             /**< early-exit checkpoints (0: the full path; format 2) */
     float score_scale;            /**< float score = int score * score_scale */
+    uint8_t ee_count;             /**< early-exit checkpoints (0: the full path; format 2) */
     const uint16_t *max_range_mm; /**< [d] */
     const int16_t *b_q;           /**< [n][d], B / pi * 2^(17 - shift) */
     const uint16_t *b_phase;      /**< [n], b / 2 pi * 2^16 */
