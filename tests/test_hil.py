@@ -81,7 +81,9 @@ def test_firmware_episodes_pair_with_the_float_ones(runs):
             if result.episode_agreement[i] == 1.0 and flt.length <= limit:
                 assert fw == pytest.approx(flt, abs=1e-6), (profile, i)
                 exact += 1
-    assert exact >= 2  # seed 123: 1 in nominal (the others part), all 3 in field
+    # at least one episode must be checked to the millimetre; how many depends on the model
+    # (seed 123: the paper-recipe model had 1 in nominal and 3 in field, the robust one 1)
+    assert exact >= 1
 
 
 def test_the_same_checkpoint_is_exported_and_uploaded_once(hil, runs):
