@@ -157,3 +157,31 @@ def test_a_frozen_firmware_times_out_clearly(image):
             watcher.join(5)
             if loop.qemu.alive():
                 os.kill(pid, signal.SIGCONT)
+
+
+def test_navhd_eval_firmware_plays_the_same_episodes_as_the_loop(runs, capsys):
+    """`navhd eval --model M --firmware`: the README's firmware-in-the-loop figure, one JSON
+    line; its episodes are the loop's own (same seed, lockstep: the same decisions)."""
+    import json
+
+    from navhd_bringup.cli import main
+
+    assert main(["eval", "--model", str(SHIPPED), "--firmware", "--episodes", str(EPISODES),
+                 "--seed", str(SEED)]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    loop = runs["nominal"][0]
+    assert out["policy"] == "firmware" and out["episodes"] == EPISODES
+    assert out["distance_mean"] == pytest.approx(
+        sum(e.distance for e in loop.episodes) / EPISODES, abs=1e-9)
+    assert out["reference_mismatches"] == 0 and out["agreement_with_float"] >= 0.95
+
+
+def test_navhd_eval_firmware_refuses_what_it_cannot_run(tmp_path, capsys):
+    from navhd_bringup.cli import main
+
+    assert main(["eval", "--policy", "random", "--firmware"]) == 2
+    assert "--firmware runs a --model" in capsys.readouterr().err
+    bad = tmp_path / "model.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert main(["eval", "--model", str(bad), "--firmware"]) == 2
+    assert "navhd eval:" in capsys.readouterr().err

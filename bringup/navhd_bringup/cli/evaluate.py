@@ -2,6 +2,8 @@
 
 `--policy random|demonstrator|oracle` evaluates a baseline instead, in the same episodes (same
 seed); the oracle (navhd_sim.oracle) sees the full state and searches ahead: the ceiling.
+`--firmware` plays a NavHD checkpoint's episodes with the quantized firmware in the loop (QEMU,
+lockstep: navhd_bringup.experiments.hil), the same episodes as the float policy's by index.
 """
 from __future__ import annotations
 
@@ -28,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="oracle: sampled chaser continuations per plan")
     parser.add_argument("--oracle-aggregate", choices=["mean", "worst"], default="worst",
                         help="oracle: a plan's value over its samples")
+    parser.add_argument("--firmware", action="store_true",
+                        help="with --model: every action from the exported model running in "
+                             "the app firmware under QEMU (hardware in the loop)")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--profile", default="nominal", help="simulator profile")
     parser.add_argument("--seed", type=int, default=0)
@@ -52,7 +57,12 @@ def run(args: argparse.Namespace) -> int:
         print("navhd eval: --episodes must be >= 1", file=sys.stderr)
         return 2
     if args.policy is not None:
+        if args.firmware:
+            print("navhd eval: --firmware runs a --model, not a baseline", file=sys.stderr)
+            return 2
         return run_baseline(args)
+    if args.firmware:
+        return run_firmware(args)
     try:
         policy = Policy.from_checkpoint(args.model)
     except CheckpointError as exc:
@@ -120,4 +130,31 @@ def run_baseline(args: argparse.Namespace) -> int:
         extra.update(wall_s=round(wall, 3), wall_ms_per_step=round(per_step_ms, 4))
     print(json.dumps({"model": args.policy, "checkpoint": None, "profile": args.profile,
                       "seed": args.seed, **stats, **extra}))
+    return 0
+
+
+def run_firmware(args: argparse.Namespace) -> int:
+    """The checkpoint's episodes with the firmware in the loop, the float policy's JSON fields
+    plus what the loop measured (agreement with the float policy, integer reference mismatches,
+    fail-safe stops, round-trip latency)."""
+    from navhd.learn.evaluate import summarize
+    from navhd_bringup.experiments.hil import FirmwareLoop, FirmwareLoopError, firmware_checkpoint
+
+    if args.env != SIM:
+        print("navhd eval: --firmware runs in the built-in simulator only", file=sys.stderr)
+        return 2
+    try:
+        firmware_checkpoint(args.model)  # refuses a non-NavHD or corrupt checkpoint, no QEMU yet
+        with FirmwareLoop() as hil:
+            result = hil.run(args.model, args.profile, args.episodes, args.seed)
+    except (CheckpointError, ValueError, FirmwareLoopError) as exc:
+        print(f"navhd eval: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({"model": "navhd", "checkpoint": str(args.model), "policy": "firmware",
+                      "profile": args.profile, "seed": args.seed,
+                      **summarize(result.episodes),
+                      "agreement_with_float": result.agreement,
+                      "reference_mismatches": result.reference_mismatches,
+                      "failsafe_stops": result.failsafe_stops,
+                      "latency_p50_ms": result.latency_p50_ms}))
     return 0
