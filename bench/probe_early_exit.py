@@ -246,8 +246,7 @@ def _median_margin(t: Terms) -> float:
 
 def drive(path: Path) -> dict:
     """`navhd eval --model path --episodes 50 --seed 123 [--profile field]`, in-process."""
-    from navhd_bringup.cli.envs import SIM, make_vector_env
-    from navhd_bringup.cli.evaluate import sim_layout_from
+    from navhd_bringup.cli.envs import SIM, make_vector_env, sim_layout_from
 
     from navhd.learn.evaluate import evaluate
     from navhd.policy import Policy

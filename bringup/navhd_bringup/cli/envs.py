@@ -20,6 +20,17 @@ from navhd.layout import default_layout, ring_layout
 SIM = "navhd_sim"
 
 
+def sim_layout_from(policy: Any, env: str) -> Any:
+    """A policy's (navhd.policy.Policy) sensor layout as the simulator's object (None: the env's
+    default). Here, not in cli.evaluate, so that experiments.hil, which cli.evaluate runs, can
+    use it without an import cycle."""
+    if env != SIM or policy.layout is None:
+        return None
+    from navhd.layout import SensorLayout
+
+    return SensorLayout.from_dict(policy.layout)
+
+
 def _resolve(spec: str) -> Any:
     module_name, _, attr = spec.partition(":")
     try:

@@ -15,7 +15,7 @@ from pathlib import Path
 from navhd.checkpoint import CheckpointError
 from navhd.learn.evaluate import evaluate
 from navhd.policy import Policy
-from navhd_bringup.cli.envs import SIM, make_vector_env
+from navhd_bringup.cli.envs import SIM, make_vector_env, sim_layout_from
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,15 +38,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--env", default=SIM,
                         help="'navhd_sim' or 'package.module:function' returning a vector env")
-
-
-def sim_layout_from(policy: Policy, env: str):
-    """The checkpoint's sensor layout as the simulator's object (None: the env's default)."""
-    if env != SIM or policy.layout is None:
-        return None
-    from navhd.layout import SensorLayout
-
-    return SensorLayout.from_dict(policy.layout)
 
 
 def run(args: argparse.Namespace) -> int:

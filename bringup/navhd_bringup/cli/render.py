@@ -26,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
     layout = None
     if args.model is not None:
         from navhd.policy import Policy
-        from navhd_bringup.cli.evaluate import sim_layout_from
+        from navhd_bringup.cli.envs import sim_layout_from
 
         try:
             policy = Policy.from_checkpoint(args.model)

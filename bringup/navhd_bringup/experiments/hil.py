@@ -152,8 +152,7 @@ class _FrameTap:
 
 def _eval_env(policy: Policy, profile: str, episodes: int, seed: int) -> Any:
     """The vector env `navhd eval` evaluates this policy in (one env per episode)."""
-    from navhd_bringup.cli.envs import SIM, make_vector_env
-    from navhd_bringup.cli.evaluate import sim_layout_from
+    from navhd_bringup.cli.envs import SIM, make_vector_env, sim_layout_from
 
     env = make_vector_env(episodes, seed, profile=profile, layout=sim_layout_from(policy, SIM))
     width = env.single_observation_space.shape[0]

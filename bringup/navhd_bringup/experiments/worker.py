@@ -27,8 +27,7 @@ def float_episodes(checkpoint: Path, profile: str, episodes: int, seed: int) -> 
 
     from navhd.learn.evaluate import run_episodes
     from navhd.policy import Policy
-    from navhd_bringup.cli.envs import SIM, make_vector_env
-    from navhd_bringup.cli.evaluate import sim_layout_from
+    from navhd_bringup.cli.envs import SIM, make_vector_env, sim_layout_from
 
     torch.set_num_threads(1)
     policy = Policy.from_checkpoint(checkpoint)
