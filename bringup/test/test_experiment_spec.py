@@ -21,8 +21,8 @@ from navhd_bringup.experiments.spec import (
 )
 from navhd_bringup.experiments.units import DqnUnit, ImitationUnit, TestUnit, set_args
 
-SHIPPED = ["early-exit", "fig4a", "fig4b", "fig4c", "fig4d", "fig5a", "fig5b", "robust",
-           "robust-long", "table4"]
+SHIPPED = ["early-exit", "early-exit-48", "fig4a", "fig4b", "fig4c", "fig4d", "fig5a", "fig5b",
+           "robust", "robust-long", "table4"]
 
 GOOD = {
     "name": "tiny", "title": "a tiny experiment", "figure": "Fig. 0",
@@ -81,7 +81,7 @@ def test_bad_specs_fail_naming_the_key(change, message) -> None:
 
 
 def test_unknown_experiment_names_the_known_ones(tmp_path: Path) -> None:
-    with pytest.raises(SpecError, match="known: early-exit, fig4a, fig4b"):
+    with pytest.raises(SpecError, match="known: .*fig4a, fig4b, fig4c"):
         load_spec("fig9z")
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: [unclosed")
