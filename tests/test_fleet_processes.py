@@ -85,6 +85,10 @@ def test_three_actors_feed_one_learner_and_all_take_its_signed_models(fleet):
         return all(_stats(fleet, n).get("model_version", 0) >= 1 for n in names)
 
     wait_for(every_actor_updated, START_S, "a ModelUpdate at every actor", fleet)
+    # stats are periodic snapshots: an actor's may show the model before the learner's shows
+    # the publish, so that count is waited on, not read once
+    wait_for(lambda: _stats(fleet, LEARNER).get("published", 0) >= 1, 30,
+             "the learner's stats counting its publish", fleet)
     learner = _stats(fleet, LEARNER)
     assert learner["published"] >= 1 and learner["inbox"]["undecodable"] == 0
     for n in names:

@@ -187,6 +187,10 @@ def _running(fleet: Fleet) -> list[FleetProcess]:
     wait_for(every_actor_heard, START_S, "every actor's Transitions at the learner", procs, 0.1)
     wait_for(lambda: all(_stats(fleet, n).get("model_version", 0) >= 1 for n in ACTORS),
              START_S, "the learner's signed model at every actor", procs, 0.1)
+    # each process snapshots its stats every 0.1 s: an actor's file can show the model before
+    # the learner's shows it published, so the learner's count is waited on too
+    wait_for(lambda: _stats(fleet, LEARNER).get("published", 0) >= 1, ARRIVE_S,
+             "the learner's stats counting its publish", procs, 0.1)
     return procs
 
 

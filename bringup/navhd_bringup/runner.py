@@ -27,7 +27,28 @@ from navhd_bringup.security import secure_overrides
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
 GRACE_S = 5.0
+# SIGINT, then SIGTERM, then SIGKILL. SIGKILL cannot be caught, so its wait is long on purpose:
+# the kernel still has to tear a torch process's threads and memory down, and on a starved
+# 2-core machine that once took over 2 s (a test saw the policy node unreaped).
+STOP_STEPS = ((signal.SIGINT, GRACE_S), (signal.SIGTERM, 3.0), (signal.SIGKILL, 15.0))
 READY_TIMEOUT_S = 60.0  # past this, a missing node is reported and the duration starts anyway
+
+
+def process_state(pid: int) -> str:
+    """The kernel's view of a process and its threads (state letter and wait channel)."""
+    threads = []
+    try:
+        for tid in sorted(os.listdir(f"/proc/{pid}/task")):
+            task = Path(f"/proc/{pid}/task/{tid}")
+            try:
+                state = task.joinpath("stat").read_text().rsplit(")", 1)[1].split()[0]
+                wchan = task.joinpath("wchan").read_text().strip() or "-"
+            except OSError:
+                continue
+            threads.append(f"{tid}:{state}:{wchan}")
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    return f"{len(threads)} threads " + " ".join(threads[:16])
 
 
 def config_path(scenario: str) -> Path:
@@ -163,10 +184,14 @@ class Runner:
         return None
 
     def stop(self) -> None:
-        for sig, wait in ((signal.SIGINT, GRACE_S), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+        t0 = time.monotonic()
+        for sig, wait in STOP_STEPS:
             alive = [n for n in self.nodes if n.process.poll() is None]
             if not alive:
                 break
+            if sig != signal.SIGINT:  # a node that outlived the step before: say which
+                self.log("bringup", f"still running, sending {sig.name}: "
+                                    + ", ".join(n.spec.name for n in alive))
             for node in alive:
                 try:
                     os.killpg(node.process.pid, sig)
@@ -180,8 +205,12 @@ class Runner:
                     pass
         for node in self.nodes:
             node.returncode = node.process.poll()
+            if node.returncode is None:  # evidence for the next look: what the kernel says
+                self.log("bringup", f"{node.spec.name} not reaped after SIGKILL: "
+                                    f"{process_state(node.process.pid)}")
             node.pump.join(timeout=2.0)
             self.log("bringup", f"{node.spec.name} exited with {node.returncode}")
+        self.log("bringup", f"stopped in {time.monotonic() - t0:.1f} s")
 
     def wait_until_up(self, stop_requested: threading.Event) -> Running | None:
         """Block until every node is in the ROS graph (or READY_TIMEOUT_S passes, or a stop is

@@ -325,6 +325,8 @@ class PolicyNode(Node):
     def _watchdog_loop(self, period: float) -> None:
         """The fail-safe, in its own thread: STOP at `period` while no fresh frame arrives."""
         while not self._stop.wait(period):
+            if not self.context.ok():  # shutting down: nothing left to publish into
+                return
             try:
                 self.on_watchdog()
             except Exception as exc:  # noqa: BLE001 - the fail-safe must not die
