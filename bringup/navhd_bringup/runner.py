@@ -189,9 +189,10 @@ class Runner:
             alive = [n for n in self.nodes if n.process.poll() is None]
             if not alive:
                 break
-            if sig != signal.SIGINT:  # a node that outlived the step before: say which
-                self.log("bringup", f"still running, sending {sig.name}: "
-                                    + ", ".join(n.spec.name for n in alive))
+            if sig != signal.SIGINT:  # a node that outlived the step before: say which, and
+                for n in alive:  # what its threads wait on (the evidence for a hang)
+                    self.log("bringup", f"{n.spec.name} still running, sending {sig.name}: "
+                                        f"{process_state(n.process.pid)}")
             for node in alive:
                 try:
                     os.killpg(node.process.pid, sig)

@@ -52,3 +52,42 @@ def test_unknown_scenario_and_override_node_are_refused():
         Runner("nope")
     with pytest.raises(KeyError, match="learner_node"):
         Runner("sim_policy", overrides={"learner_node": {"a": 1}}).start()
+
+
+STUBBORN = ("import signal, sys, time\n"
+            "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+            "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+            "print('ready', flush=True)\n"
+            "time.sleep(120)\n")
+
+
+def test_stop_escalates_to_sigkill_and_says_what_each_survivor_was_doing(monkeypatch):
+    """A node that ignores SIGINT and SIGTERM (a hang in its shutdown) is SIGKILLed and reaped;
+    the log names it at each step with its threads' kernel states, and the total stop time."""
+    import io
+    import signal
+    import sys
+    import time
+
+    from navhd_bringup import runner as runner_mod
+
+    monkeypatch.setattr(runner_mod, "STOP_STEPS", (
+        (signal.SIGINT, 0.5), (signal.SIGTERM, 0.5), (signal.SIGKILL, 15.0)))
+    out = io.StringIO()
+    runner = Runner("sim_policy", out=out, insecure=True)
+    monkeypatch.setattr(runner, "command", lambda spec: [sys.executable, "-c", STUBBORN])
+    runner.start()
+    try:
+        deadline = time.monotonic() + 60
+        while out.getvalue().count("] ready") < len(runner.nodes):
+            assert time.monotonic() < deadline, out.getvalue()
+            time.sleep(0.05)
+    finally:
+        runner.stop()
+    log = out.getvalue()
+    assert [n.returncode for n in runner.nodes] == [-signal.SIGKILL] * len(runner.nodes), log
+    for n in runner.nodes:
+        assert f"{n.spec.name} still running, sending SIGTERM: 1 threads" in log, log
+        assert f"{n.spec.name} still running, sending SIGKILL: 1 threads" in log, log
+        assert f"{n.spec.name} exited with -9" in log
+    assert "not reaped" not in log and "stopped in " in log
