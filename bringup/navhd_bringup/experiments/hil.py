@@ -436,13 +436,13 @@ class FirmwareLoop:
 def _reference_actions(blob: bytes, frames: np.ndarray) -> np.ndarray:
     """The actions the Python integer reference takes on frames [N, d] (the firmware's rules:
     navhd.export.fixed_point.decide, batched where no reading is NaN)."""
-    from navhd.export.fixed_point import decide, from_blob, infer, observe_q15
+    from navhd.export.fixed_point import decide, from_blob, infer_early, observe_q15
 
     model = from_blob(blob)
     out = np.empty(len(frames), dtype=np.int64)
     clean = ~np.isnan(frames).any(axis=1)
-    if clean.any():
-        out[clean] = infer(model, observe_q15(frames[clean], model))[1]
+    if clean.any():  # infer_early: a format-3 blob stops where the firmware stops
+        out[clean] = infer_early(model, observe_q15(frames[clean], model))[1]
     for i in np.flatnonzero(~clean):
         out[i] = decide(model, frames[i].tolist())[0]
     return out
