@@ -46,20 +46,22 @@ static void early_scores(const navhd_model_t *m, const uint32_t *acc, unsigned s
 
 #if NAVHD_WITH_PORTABLE
 /* Early exit (model.h, format 3). acc [k]: the stored rows' accumulators and the implied last
- * one. 1 when the checkpoint's table `rec` (o[k], T[k][k]) stops: the leader L = argmax of
- * u = acc - o (first on ties) beats every b, itself included (T[L][L] = INT32_MIN), by more
- * than T[L][b]. Unsigned differences: the exporter keeps them within int32. */
+ * one. 1 when the checkpoint's table `rec` (o[1..k-1], T[k][k - 1]) stops: the leader L =
+ * argmax of u = acc - o (o_0 = 0; first on ties) beats every other b by more than T[L][b] (row
+ * L holds T[L][L + 1], ..., T[L][L + k - 1], indices mod k). Unsigned differences: the
+ * exporter keeps them within int32. */
 static int early_stop(const uint32_t *acc, uint16_t k, const int32_t *rec, uint8_t *leader)
 {
     uint32_t u[NAVHD_MAX_K];
     uint16_t best = 0;
     for (uint16_t a = 0; a < k; ++a) {
-        u[a] = acc[a] - (uint32_t)rec[a];
+        u[a] = acc[a] - (a ? (uint32_t)rec[a - 1u] : 0u);
         if ((int32_t)u[a] > (int32_t)u[best]) best = a;
     }
-    const int32_t *t = rec + k + (uint32_t)best * k;
-    for (uint16_t b = 0; b < k; ++b) {
-        if ((int32_t)(u[best] - u[b]) <= t[b]) return 0;
+    const int32_t *t = rec + (k - 1u) + (uint32_t)best * (k - 1u);
+    for (uint16_t j = 1; j < k; ++j) {
+        const uint16_t b = (uint16_t)(best + j < k ? best + j : best + j - k);
+        if ((int32_t)(u[best] - u[b]) <= t[j - 1u]) return 0;
     }
     *leader = (uint8_t)best;
     return 1;
@@ -87,7 +89,7 @@ navhd_status_t navhd_infer_portable(const navhd_model_t *m, const int16_t *s_q15
         }
         if (next < m->ee_count && i == m->ee_dims[next]) {
             sums[rows] = implied_acc(sums, rows);
-            const int32_t *rec = m->ee_table + (uint32_t)next * (k + (uint32_t)k * k);
+            const int32_t *rec = m->ee_table + (uint32_t)next * (k * (uint32_t)k - 1u);
             if (early_stop(sums, k, rec, action)) {
                 early_scores(m, sums, i < m->fine_start ? m->fine_shift : 0u, scores);
                 *dims = i;
@@ -185,19 +187,19 @@ static void navhd_m4_sum(const uint32_t *hp, const uint32_t *h_fine, const uint3
 }
 
 /* A checkpoint's test for k = 4 (model.h; early_stop for any k): acc_3 = -(the others),
- * u = acc - o, the leader L = argmax u (first on ties) if u_L - u_b > T[L][b] for every b,
- * else -1. */
+ * u = acc - o, the leader L = argmax u (first on ties) if u_L - u_b > T[L][b] for every other b
+ * (row L: b = L + 1, L + 2, L + 3 mod 4), else -1. */
 static int32_t navhd_m4_check(const uint32_t acc[3], const int32_t *rec)
 {
     const uint32_t a3 = 0u - acc[0] - acc[1] - acc[2];
-    const uint32_t u[4] = {acc[0] - (uint32_t)rec[0], acc[1] - (uint32_t)rec[1],
-                           acc[2] - (uint32_t)rec[2], a3 - (uint32_t)rec[3]};
+    const uint32_t u[4] = {acc[0], acc[1] - (uint32_t)rec[0], acc[2] - (uint32_t)rec[1],
+                           a3 - (uint32_t)rec[2]}; /* o_0 = 0 */
     unsigned best = 0;
     for (unsigned a = 1; a < 4u; ++a) {
         if ((int32_t)u[a] > (int32_t)u[best]) best = a;
     }
-    for (unsigned b = 0; b < 4u; ++b) {
-        if ((int32_t)(u[best] - u[b]) <= rec[4u + 4u * best + b]) return -1;
+    for (unsigned j = 1; j < 4u; ++j) {
+        if ((int32_t)(u[best] - u[(best + j) & 3u]) <= rec[3u + 3u * best + j - 1u]) return -1;
     }
     return (int32_t)best;
 }
@@ -213,7 +215,7 @@ static uint64_t navhd_m4_infer(const navhd_model_t *m, uint32_t args[7], uint32_
     const int32_t *rec = m->ee_table;
     unsigned done = 0, sc = 0;
     int32_t action = -1;
-    for (unsigned cp = 0;; ++cp, rec += 4u + 16u) {
+    for (unsigned cp = 0;; ++cp, rec += 3u + 12u) {
         const unsigned end = cp < count ? m->ee_dims[cp] : n, len = end - done;
         const unsigned f = fine - done; /* >= 0: checkpoints lie in the coarse part or at its end */
         args[4] = 2u * len;             /* bytes of h */

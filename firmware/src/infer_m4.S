@@ -8,6 +8,7 @@
 /* void navhd_m4_encode(const uint32_t *b_rows, const uint16_t *b_phase, uint32_t *h_pairs,
  *                      const uint32_t args[7]);
  * args: s01, s23, s45, s67, bytes of h_pairs (2 n), offset_shift (16 - shift), shift.
+ * Returns with r2 = h_pairs + those bytes (navhd_m4_infer uses it).
  * For each dimension i: acc = b_phase[i] << offset_shift; acc += B_i . s (4 SMLADs);
  * h = navhd_sin_q14(acc << shift) (model.h: piece = bits 30..26, fraction = bits 25..10,
  * interpolated by SMLAWT, one's complement when bit 31 is set); stored as (h0, h2), (h1, h3)
@@ -123,13 +124,15 @@ navhd_m4_sum:
  *                         int32_t scores[4]);
  * The SMLAD path of navhd_infer (infer.c has its C model and the algorithm): m shape-checked
  * (d = 8, k = 4, n <= NAVHD_DSP_MAX_N); args as navhd_m4_encode's, except that args[4] holds the
- * checkpoints to test on entry (0: the full path) and is then overwritten; h_pairs n/2 words.
+ * checkpoints to test on entry (0: the full path) and is then overwritten; h_pairs n/2 words,
+ * at least 8 when checkpoints are tested (the test's scratch).
  * Stretch by stretch [done, end): encode into h_pairs from its start, sum into scores[0..2] (the
  * sums, wrapping), test the checkpoint (navhd_m4_check); after the last one the rest in one
  * stretch (the fine part's shift inside). scores = (sums << sc) - K, scores[3] minus the others
  * (sc = fine_shift at a stop before fine_start, else 0). Returns the action (a stop's leader, or
  * the argmax, first on ties) in r0 and the dimensions summed in r1.
- * r4 m, r5 args, r6 h_pairs, r7 scores, r8 done, r9 checkpoint, r10 checkpoints, r11 its table */
+ * r4 m, r5 args, r6 the checkpoint's table, r7 scores, r8 done, r9 checkpoint, r10 checkpoints,
+ * r11 h_pairs */
     .section .text.navhd_m4_infer,"ax",%progbits
     .global navhd_m4_infer
     .type navhd_m4_infer, %function
@@ -138,7 +141,7 @@ navhd_m4_infer:
     push    {r3-r11, lr}             /* r3: sp stays 8-aligned */
     mov     r4, r0
     mov     r5, r1
-    mov     r6, r2
+    mov     r11, r2
     mov     r7, r3
     ldr     r10, [r5, #16]
     movs    r0, #0
@@ -147,7 +150,7 @@ navhd_m4_infer:
     stm     r7, {r0, r1, r2}
     mov     r8, r0
     mov     r9, r0
-    ldr     r11, [r4, #M_EE_TABLE]
+    ldr     r6, [r4, #M_EE_TABLE]
 1:  /* end = ee_dims[checkpoint], or n after the last */
     ldrh    r0, [r4, #M_N]
     cmp     r9, r10
@@ -161,44 +164,40 @@ navhd_m4_infer:
     add     r0, r0, r8, lsl #4
     ldr     r1, [r4, #M_B_PHASE]
     add     r1, r1, r8, lsl #1
-    mov     r2, r6
+    mov     r2, r11
     mov     r3, r5
-    bl      navhd_m4_encode
+    bl      navhd_m4_encode         /* returns r2 = h_end (h + 2 len bytes) */
     /* h_fine = h + 2 min(f, len) bytes with f = fine_start - done (>= 0: checkpoints lie in the
      * coarse part or at its end); shifted there if it is fine_start and f > 0 (a prefix that
      * reached fine_start was shifted at its checkpoint) */
-    ldr     r2, [r5, #16]           /* 2 len */
     ldrh    r1, [r4, #M_FINE]
     subs    r1, r1, r8
     lsls    r1, r1, #1              /* 2 f */
     mov     r3, #0
+    add     r1, r1, r11             /* h + 2 f (the flags stay) */
     beq     2f
     cmp     r1, r2
     ite     ls
     ldrbls  r3, [r4, #M_FINE_SHIFT]
-    movhi   r1, r2
+    movhi   r1, r2                  /* h_fine */
 2:
-    add     r1, r1, r6              /* h_fine */
     cmp     r9, r10                 /* a checkpoint's stretch: one sweep; the rest: two */
     ite     lo
     movlo   r12, #0
-    addhs   r12, r2, r6
+    movhs   r12, r2
     ldr     r2, [r4, #M_C_Q]
     add     r2, r2, r8
     add     r2, r2, r8, lsl #1      /* C of the stretch: 3 bytes a dimension */
-    mov     r0, r6
+    mov     r0, r11
     bl      navhd_m4_sum
     ldr     r0, [r5, #16]
     add     r8, r8, r0, lsr #1      /* done = end */
     cmp     r9, r10
     bhs     4f
-    mov     r0, r7
-    mov     r1, r11
-    bl      navhd_m4_check
+    bl      navhd_m4_check          /* h (r11) its scratch */
     add     r9, r9, #1
-    add     r11, r11, #80           /* o[4], T[4][4] */
-    cmp     r0, #0
-    blt     1b
+    add     r6, r6, #60             /* o_1..o_3, T[4][3] (add.w: keeps the flags) */
+    bmi     1b                      /* no stop (the flags as the test's r0) */
     /* a stop: the partial scores, in fine units (sc = fine_shift) while done < fine_start */
     ldrh    r1, [r4, #M_FINE]
     ldrb    r2, [r4, #M_FINE_SHIFT]
@@ -243,58 +242,64 @@ navhd_m4_infer:
     pop     {r3-r11, pc}
     .size navhd_m4_infer, . - navhd_m4_infer
 
-/* int32_t navhd_m4_check(const uint32_t acc[3], const int32_t rec[20]);
+/* navhd_m4_check (local calling convention, only navhd_m4_infer calls it):
+ *   r7 acc[3], r6 the checkpoint's record (o_1..o_3 (o_0 = 0), then T[4][3]: row L holds
+ *   T[L][L + 1], T[L][L + 2], T[L][L + 3], indices mod 4), r11 scratch of 8 words (h_pairs)
  * One early-exit checkpoint's test (model.h, format 3; infer.c has its C model): acc_3 =
  * -(acc_0 + acc_1 + acc_2), u = acc - o, L = argmax u (first on ties); returns L when
- * u_L - u_b > T[L][b] for every b (T[L][L] = INT32_MIN), else -1. 31 instructions when the first
- * pair fails, 40 on a stop. */
+ * u_L - u_b > T[L][b] for every other b, else a negative r0; the flags as r0 (N set: no stop).
+ * u is written twice into the scratch, so u_{L+1}, u_{L+2}, u_{L+3} are one load. Keeps r4-r11.
+ * 38 instructions when the first pair fails, 44 on a stop (its call 3 fewer than before). */
     .section .text.navhd_m4_check,"ax",%progbits
-    .global navhd_m4_check
     .type navhd_m4_check, %function
     .thumb_func
 navhd_m4_check:
     push    {r4-r7, lr}
-    ldm     r0, {r2, r3, r4}        /* acc_0..2 */
-    adds    r5, r2, r3
-    adds    r5, r5, r4
-    rsbs    r5, r5, #0              /* acc_3 */
-    ldm     r1!, {r0, r6, r7, r12}  /* o; r1 -> T */
-    subs    r2, r2, r0              /* u_0..3 */
-    subs    r3, r3, r6
-    subs    r4, r4, r7
-    sub     r5, r5, r12
-    mov     r6, r2                  /* u_L */
-    movs    r7, #0                  /* 16 L: T's row */
-    cmp     r3, r6
+    ldm     r7!, {r0, r1, r2}       /* acc_0..2 */
+    adds    r3, r0, r1
+    adds    r3, r3, r2
+    rsbs    r3, r3, #0              /* acc_3 */
+    ldm     r6!, {r4, r5}           /* o_1, o_2 */
+    subs    r1, r1, r4
+    subs    r2, r2, r5
+    ldm     r6!, {r4}               /* o_3; r6 -> T */
+    subs    r3, r3, r4              /* u_0..3 (u_0 = acc_0) */
+    mov     r7, r11
+    stm     r7!, {r0, r1, r2, r3}
+    stm     r7!, {r0, r1, r2, r3}
+    subs    r7, r7, #28             /* u_1 of the first copy */
+    mov     r4, r0                  /* u_L */
+    movs    r5, #0                  /* 4 L */
+    cmp     r1, r4
     itt     gt
-    movgt   r6, r3
-    movgt   r7, #16
-    cmp     r4, r6
+    movgt   r4, r1
+    movgt   r5, #4
+    cmp     r2, r4
     itt     gt
-    movgt   r6, r4
-    movgt   r7, #32
-    cmp     r5, r6
+    movgt   r4, r2
+    movgt   r5, #8
+    cmp     r3, r4
     itt     gt
-    movgt   r6, r5
-    movgt   r7, #48
-    add     r1, r1, r7
-    ldm     r1, {r0, r1, r12, lr}   /* T[L][0..3] (lr is on the stack) */
-    subs    r2, r6, r2
-    cmp     r2, r0
+    movgt   r4, r3
+    movgt   r5, #12
+    add     r7, r7, r5
+    ldm     r7!, {r0, r1, r2}       /* u_{L+1}, u_{L+2}, u_{L+3} */
+    add     r6, r6, r5
+    add     r6, r6, r5, lsl #1      /* T's row L, 12 L bytes on */
+    ldm     r6, {r3, r6, r7}
+    subs    r0, r4, r0
+    cmp     r0, r3
     ble     1f
-    subs    r3, r6, r3
-    cmp     r3, r1
+    subs    r1, r4, r1
+    cmp     r1, r6
     ble     1f
-    subs    r4, r6, r4
-    cmp     r4, r12
+    subs    r2, r4, r2
+    cmp     r2, r7
     ble     1f
-    subs    r5, r6, r5
-    cmp     r5, lr
-    ble     1f
-    lsrs    r0, r7, #4
+    lsrs    r0, r5, #2              /* L; N clear */
     pop     {r4-r7, pc}
 1:
-    mov     r0, #-1
+    mvns    r0, r5                  /* -(4 L + 1); N set */
     pop     {r4-r7, pc}
     .size navhd_m4_check, . - navhd_m4_check
 

@@ -36,55 +36,55 @@ navhd_status_t navhd_model_parse(navhd_model_t *model, const uint8_t *blob, size
     if (blob == NULL || ((uintptr_t)blob & 3u) != 0 || len < NAVHD_BLOB_HEADER + 4u)
         return NAVHD_ERR_BAD_MODEL;
     const blob_header_t *h = (const blob_header_t *)(const void *)blob;
-    const uint16_t n = h->n, d = h->d, k = h->k;
+    const uint32_t n = h->n, d = h->d, k = h->k;
     if (h->magic != NAVHD_BLOB_MAGIC || h->header_size != NAVHD_BLOB_HEADER || n == 0 ||
         (n & 3u) != 0 || d == 0 || (d & 1u) != 0 || d > NAVHD_MAX_D || k < 2u ||
         k > NAVHD_MAX_K || h->shift > 16u || h->fine_start > n || (h->fine_start & 3u) != 0 ||
         h->fine_shift > NAVHD_MAX_FINE_SHIFT)
         return NAVHD_ERR_BAD_MODEL;
-    size_t want = navhd_blob_size(n, d, k);
-    /* format 3: the early-exit section lies where format 2's CRC would be (4-aligned) */
-    const uint8_t *ee = blob + want - 4u;
-    uint32_t count = 0;
+    /* the sections' offsets; format 3's early-exit section lies where format 2's CRC would be
+     * (4-aligned) */
+    const size_t b_q = NAVHD_BLOB_HEADER + align4(2u * d), b_phase = b_q + 2u * n * d,
+                 c_q = b_phase + 2u * n, k_q = c_q + n * (k - 1u), ee = k_q + 4u * (k - 1u);
+    uint32_t count = 0, head = 0;
     if (h->format == NAVHD_BLOB_FORMAT_EARLY) {
-        if (len < want + NAVHD_EE_HEADER) return NAVHD_ERR_BAD_MODEL; /* before reading it */
-        count = ee[0];
-        const uint16_t *dims = (const uint16_t *)(const void *)(ee + 4);
-        if (count > NAVHD_EE_MAX || ee[2] != 0 || ee[3] != 0) return NAVHD_ERR_BAD_MODEL;
-        for (uint32_t c = 0, last = 0; c < NAVHD_EE_MAX; last = dims[c++]) {
-            /* increasing multiples of 4 in (0, n), whole SMLAD blocks, in the coarse part or at
-             * its end (the SMLAD path shifts the coarse sums only between stretches); unused
-             * slots 0 */
-            if (c < count ? (dims[c] <= last || dims[c] >= n || (dims[c] & 3u) != 0 ||
-                             dims[c] > h->fine_start)
-                          : dims[c] != 0)
-                return NAVHD_ERR_BAD_MODEL;
-        }
-        want += NAVHD_EE_HEADER + 4u * count * (k + (uint32_t)k * k);
+        if (len < ee + 4u) return NAVHD_ERR_BAD_MODEL; /* before reading the count */
+        count = blob[ee];
+        if (count > NAVHD_EE_MAX) return NAVHD_ERR_BAD_MODEL;
+        head = (count * 2u + 5u) & ~3u;
     } else if (h->format != NAVHD_BLOB_FORMAT) {
         return NAVHD_ERR_BAD_MODEL;
     }
-    if (want != len)
-        return NAVHD_ERR_BAD_MODEL;
+    if (ee + head + 4u * count * (k * k - 1u) + 4u != len) return NAVHD_ERR_BAD_MODEL;
+    /* the length checked: every section lies inside the blob */
+    navhd_model_t m;
+    /* version .. score_scale as laid out, a word at a time (one memcpy of 16 is a loop) */
+    __builtin_memcpy(&m.version, &h->version, 4);
+    __builtin_memcpy(&m.n, &h->n, 4);
+    __builtin_memcpy(&m.fine_start, &h->fine_start, 4);
+    __builtin_memcpy(&m.score_scale, &h->score_scale, 4);
+    m.max_range_mm = (const uint16_t *)(const void *)(blob + NAVHD_BLOB_HEADER);
+    m.b_q = (const int16_t *)(const void *)(blob + b_q);
+    m.b_phase = (const uint16_t *)(const void *)(blob + b_phase);
+    m.c_q = (const int8_t *)(const void *)(blob + c_q);
+    m.k_q = (const int32_t *)(const void *)(blob + k_q);
+    m.ee_count = (uint8_t)count;
+    m.ee_dims = (const uint16_t *)(const void *)(blob + ee + 2u);
+    m.ee_table = (const int32_t *)(const void *)(blob + ee + head);
+    /* checkpoints: increasing multiples of 4 in (0, n), whole SMLAD blocks, in the coarse part
+     * or at its end (the SMLAD path shifts the coarse sums only between stretches) */
+    for (uint32_t c = 0, last = 0; c < count; last = m.ee_dims[c++]) {
+        const uint32_t at = m.ee_dims[c];
+        if (at <= last || at >= n || (at & 3u) != 0 || at > h->fine_start)
+            return NAVHD_ERR_BAD_MODEL;
+    }
+    for (const uint16_t *r = m.max_range_mm; r != m.max_range_mm + d; ++r) {
+        if ((uint32_t)*r - 1u >= NAVHD_RANGE_MAX_MM) return NAVHD_ERR_BAD_MODEL;
+    }
     uint32_t crc;
     __builtin_memcpy(&crc, blob + len - 4u, 4); /* one load: blob and len are 4-aligned */
     if (navhd_crc32_update(0, blob, len - 4u) != crc) return NAVHD_ERR_BAD_MODEL;
-    const uint16_t *max_range = (const uint16_t *)(const void *)(blob + NAVHD_BLOB_HEADER);
-    for (uint16_t j = 0; j < d; ++j) {
-        if (max_range[j] == 0 || max_range[j] > NAVHD_RANGE_MAX_MM) return NAVHD_ERR_BAD_MODEL;
-    }
-    __builtin_memcpy(model, &h->version, 16); /* version .. score_scale, as laid out */
-    model->max_range_mm = max_range;
-    const uint8_t *p = blob + NAVHD_BLOB_HEADER + align4(2u * d);
-    model->b_q = (const int16_t *)(const void *)p;
-    p += 2u * (size_t)n * d;
-    model->b_phase = (const uint16_t *)(const void *)p;
-    p += 2u * (size_t)n;
-    model->c_q = (const int8_t *)(const void *)p;
-    model->k_q = (const int32_t *)(const void *)(p + (size_t)n * (k - 1u));
-    model->ee_count = (uint8_t)count;
-    model->ee_dims = (const uint16_t *)(const void *)(ee + 4);
-    model->ee_table = (const int32_t *)(const void *)(ee + NAVHD_EE_HEADER);
+    *model = m;
     return NAVHD_OK;
 }
 

@@ -76,7 +76,7 @@ static void test_generic_shape_portable(void **state)
 }
 
 static uint8_t blob[sizeof golden_early_shipped_blob + 64] __attribute__((aligned(4)));
-#define EE_AT (sizeof golden_early_shipped_blob - 4u - NAVHD_EE_HEADER - 2u * 4u * 20u)
+#define EE_AT (sizeof golden_early_shipped_blob - 4u - NAVHD_EE_SIZE(2u, 4u))
 
 static size_t resealed(size_t len)
 {
@@ -85,13 +85,13 @@ static size_t resealed(size_t len)
     return len;
 }
 
-/* Zero checkpoints: the section's 12 bytes and the full path, whatever the paths. */
+/* Zero checkpoints: the section's 4 bytes and the full path, whatever the paths. */
 static void test_no_checkpoint_is_the_full_path(void **state)
 {
     (void)state;
-    memcpy(blob, golden_early_shipped_blob, EE_AT + NAVHD_EE_HEADER);
-    memset(blob + EE_AT, 0, NAVHD_EE_HEADER);
-    const size_t len = resealed(EE_AT + NAVHD_EE_HEADER + 4u);
+    memcpy(blob, golden_early_shipped_blob, EE_AT);
+    memset(blob + EE_AT, 0, 4);
+    const size_t len = resealed(EE_AT + NAVHD_EE_SIZE(0u, 4u) + 4u);
     navhd_model_t m = parse_or_fail(blob, len);
     assert_int_equal(m.ee_count, 0);
     for (int i = 0; i < GOLDEN_EARLY_SHIPPED_COUNT; ++i) {
@@ -116,17 +116,16 @@ static void test_bad_sections_refused(void **state)
     navhd_model_t m;
     memcpy(blob, golden_early_shipped_blob, len);
     assert_int_equal(navhd_model_parse(&m, blob, resealed(len)), NAVHD_OK);
-    /* dims: 0, off a block, not increasing, n or past it, a used unused slot */
-    static const uint16_t bad[][4] = {{0, 64, 0, 0},   {30, 64, 0, 0}, {64, 32, 0, 0},
-                                      {32, 32, 0, 0},  {32, 256, 0, 0}, {32, 300, 0, 0},
-                                      {32, 64, 96, 0},  {32, 68, 0, 0}};
+    /* dims: 0, off a block, not increasing, n or past it, past fine_start */
+    static const uint16_t bad[][2] = {{0, 64},   {30, 64},  {64, 32}, {32, 32},
+                                      {32, 256}, {32, 300}, {32, 68}};
     for (size_t t = 0; t < sizeof bad / sizeof bad[0]; ++t) {
         memcpy(blob, golden_early_shipped_blob, len);
-        memcpy(blob + EE_AT + 4, bad[t], sizeof bad[t]);
+        memcpy(blob + EE_AT + 2, bad[t], sizeof bad[t]);
         assert_int_equal(navhd_model_parse(&m, blob, resealed(len)), NAVHD_ERR_BAD_MODEL);
     }
-    /* more checkpoints than the section holds, a count that disagrees with the length, the
-     * reserved halfword, an unknown format, and format 2's length with format 3 */
+    /* more checkpoints than the section holds, a count that disagrees with the length, an
+     * unknown format */
     static const uint8_t counts[] = {NAVHD_EE_MAX + 1u, 1, 3};
     for (size_t t = 0; t < sizeof counts; ++t) {
         memcpy(blob, golden_early_shipped_blob, len);
@@ -134,14 +133,19 @@ static void test_bad_sections_refused(void **state)
         assert_int_equal(navhd_model_parse(&m, blob, resealed(len)), NAVHD_ERR_BAD_MODEL);
     }
     memcpy(blob, golden_early_shipped_blob, len);
-    blob[EE_AT + 2] = 1;
-    assert_int_equal(navhd_model_parse(&m, blob, resealed(len)), NAVHD_ERR_BAD_MODEL);
-    memcpy(blob, golden_early_shipped_blob, len);
     blob[4] = 4;
     assert_int_equal(navhd_model_parse(&m, blob, resealed(len)), NAVHD_ERR_BAD_MODEL);
+    /* the first format 3 layout's length (12 + 80 B a checkpoint), format 2's length with
+     * format 3, and a section shorter than its count */
+    memcpy(blob, golden_early_shipped_blob, len);
+    assert_int_equal(navhd_model_parse(&m, blob, resealed(EE_AT + 12u + 2u * 80u + 4u)),
+                     NAVHD_ERR_BAD_MODEL);
     memcpy(blob, golden_early_shipped_blob, EE_AT);
     assert_int_equal(navhd_model_parse(&m, blob, resealed(EE_AT + 4u)), NAVHD_ERR_BAD_MODEL);
+    blob[EE_AT] = 1;
     assert_int_equal(navhd_model_parse(&m, blob, resealed(EE_AT + 8u)), NAVHD_ERR_BAD_MODEL);
+    blob[EE_AT] = 0;
+    assert_int_equal(navhd_model_parse(&m, blob, resealed(EE_AT + 8u)), NAVHD_OK);
 }
 
 /* On-board learning changes C, to which the tables were fitted: while C is adapted the model

@@ -59,12 +59,26 @@ def test_blob_round_trip_and_refusals():
     assert struct.unpack_from("<H", plain, 4)[0] == fp.BLOB_FORMAT
     assert fp.from_blob(plain).early_exit is None
     at = fp.blob_size(model.n, model.d, model.k) - 4
-    for offset, value in ((at, 5), (at + 2, 1), (at + 4, 30), (at + 6, 16), (at + 8, 96)):
+    # count over EE_MAX or against the length, dims[0] off a block, dims[1] off a block or
+    # not increasing
+    for offset, value in ((at, 5), (at, 1), (at + 2, 1), (at + 4, 30), (at + 4, 16)):
         bad = bytearray(blob)
         bad[offset] = value
         bad[-4:] = struct.pack("<I", __import__("zlib").crc32(bytes(bad[:-4])))
         with pytest.raises(ValueError):
             fp.from_blob(bytes(bad))
+    # the first format 3 layout (12 + 80 B a checkpoint) is refused by its length, by name
+    old = bytearray(blob[:at]) + struct.pack("<BBH4H", 2, 2, 0, 32, 64, 0, 0) + bytes(160)
+    old += struct.pack("<I", __import__("zlib").crc32(bytes(old)))
+    with pytest.raises(ValueError, match="first early-exit layout"):
+        fp.from_blob(bytes(old))
+    # the blob leaves out T's diagonal and o_0: a table without them as to_table writes them
+    # is refused
+    table = np.array(model.early_exit.table)
+    table[0, 0] = 1
+    with pytest.raises(ValueError, match="o_0 must be 0"):
+        fp.to_blob(replace(model, early_exit=fp.EarlyExit(fp.RULE_STAT, model.early_exit.dims,
+                                                          table)))
 
 
 def test_exact_rule_always_agrees_with_the_full_sum():

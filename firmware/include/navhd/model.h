@@ -43,14 +43,16 @@
  * Format 3 (early exit, `navhd export --early-exit`) is format 2 with one more section before
  * the CRC:
  *
- *    u8 count (0..NAVHD_EE_MAX) | u8 rule (informative: 1 exact, 2 statistical) | u16 0 |
- *    u16 dims[NAVHD_EE_MAX] (increasing multiples of 4 in (0, n), <= fine_start; unused 0) |
- *    i32 table[count][k + k * k]: per checkpoint o[k], then T[k][k] (row = leader)
+ *    u8 count (0..NAVHD_EE_MAX) | u8 rule (informative: 1 exact, 2 statistical) |
+ *    u16 dims[count] (increasing multiples of 4 in (0, n), <= fine_start) | 0 to 4-align |
+ *    i32 table[count][k * k - 1]: per checkpoint o[1..k-1] (o_0 = 0), then T[k][k] without
+ *    its diagonal, row L (the leader) in the order T[L][L + 1], ..., T[L][L + k - 1] (indices
+ *    mod k)
  *
  * After the first m = dims[c] dimensions the inference has the accumulators acc_a (the stored
  * rows' sums, in coarse units while m < fine_start, shifted once m >= fine_start) and
  * acc_{k-1} = -(the others). With u_a = acc_a - o_a and L = argmax u (first on ties) it stops
- * iff u_L - u_b > T[L][b] for every b (int32, wrapping; T[L][L] = INT32_MIN), answering L and
+ * iff u_L - u_b > T[L][b] for every b != L (int32, wrapping), answering L and
  * the partial scores (acc_a << sc) - K_a (sc = fine_shift while m < fine_start, else 0; the last
  * one minus the others). Both rules (an exact bound on what the remaining dimensions can move,
  * or thresholds fitted on calibration frames) are such tables, written by
@@ -69,7 +71,8 @@
 #define NAVHD_BLOB_FORMAT 2u
 #define NAVHD_BLOB_FORMAT_EARLY 3u /**< format 2 + the early-exit section */
 #define NAVHD_EE_MAX 4u            /**< checkpoints a format 3 blob may carry */
-#define NAVHD_EE_HEADER 12u        /**< count, rule, 0, dims[NAVHD_EE_MAX] */
+/** Bytes of a format 3 blob's early-exit section: count, rule, dims[count], padding, tables */
+#define NAVHD_EE_SIZE(count, k) ((((count) * 2u + 5u) & ~3u) + 4u * (count) * ((k) * (k) - 1u))
 #define NAVHD_BLOB_HEADER 24u
 #define NAVHD_MAX_D 16u /**< sensors a model may read */
 #define NAVHD_MAX_K 8u  /**< actions a model may score */
@@ -130,7 +133,7 @@ typedef struct {
     const int8_t *c_q;            /**< [n/4][k-1][4]: the last action's row is implied */
     const int32_t *k_q;           /**< [k-1] */
     const uint16_t *ee_dims;      /**< [ee_count] checkpoints (format 3) */
-    const int32_t *ee_table;      /**< [ee_count][k + k * k] */
+    const int32_t *ee_table;      /**< [ee_count][k * k - 1]: o[1..k-1], T[k][k - 1] */
 } navhd_model_t;
 
 /** 1: build the portable path too (host, and any target without the DSP extension). The
@@ -147,7 +150,7 @@ typedef struct {
 int navhd_model_supported(const navhd_model_t *model);
 
 /** Bytes of a format 2 blob for a model of this shape (CRC included); a format 3 blob has
- *  NAVHD_EE_HEADER + 4 count (k + k k) more. */
+ *  NAVHD_EE_SIZE(count, k) more. */
 size_t navhd_blob_size(uint16_t n, uint16_t d, uint16_t k);
 
 /**

@@ -71,10 +71,12 @@ def to_table(model: fp.FixedPointNavHD, m: int, t_p: np.ndarray) -> np.ndarray:
     """The firmware's row (o[k], T[k][k]) for thresholds t_p [k, k] on P differences (float or
     int; +inf: never). With acc in units of 2^sc, P_a = 2^sc acc_a - K_a, u = acc - o and
     E = 2^sc (o_L - o_b) - (K_L - K_b): P_L - P_b > t  <=>  u_L - u_b > floor((t - E) / 2^sc)
-    (u integer), so the stops are exactly the rule's."""
+    (u integer), so the stops are exactly the rule's. Only o's differences matter (u's argmax
+    and differences), so o_0 is made 0 and the blob leaves it out."""
     sc = fp.checkpoint_shift(model, m)
     kf = full_k(model)
     o = np.rint(kf / (1 << sc)).astype(np.int64)  # u's argmax is then P's, but for rounding
+    o -= o[0]
     e = (1 << sc) * (o[:, None] - o[None, :]) - (kf[:, None] - kf[None, :])
     with np.errstate(invalid="ignore"):
         t = np.floor((np.asarray(t_p, dtype=np.float64) - e) / (1 << sc))

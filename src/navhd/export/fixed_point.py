@@ -35,7 +35,8 @@ BLOB_MAGIC = b"NHD1"
 BLOB_FORMAT = 2  # 2: interpolated sine, two C steps, no implied last row of C; 1 is refused
 BLOB_FORMAT_EARLY = 3  # format 2 + the early-exit section before the CRC (`EarlyExit`)
 EE_MAX = 4  # checkpoints a format 3 blob may carry
-EE_HEADER = 12  # u8 count, u8 rule, u16 0, u16 dims[EE_MAX]
+# the section: u8 count, u8 rule, u16 dims[count], 0 to 4-align, i32 o[1..k-1] and T[k][k - 1]
+# per checkpoint
 RULE_NONE, RULE_EXACT, RULE_STAT = 0, 1, 2  # what the thresholds were fitted for (informative)
 INT32_MAX = 2**31 - 1
 FINE_SHIFT = 2  # the small-C dimensions get int8 steps 4x finer
@@ -111,8 +112,10 @@ class EarlyExit:
     before fine_start, else 0; the last one minus the others), having summed dims[c]
     dimensions. Both rules are such tables (`navhd.export.early_exit` fits them): the exact
     rule's T bounds what the remaining dimensions can move, the statistical one's is fitted on
-    calibration frames; their T[L][L] is INT32_MIN (the leader passes against itself, so the
-    test needs no branch for it). No checkpoint: the full path.
+    calibration frames; their T[L][L] is INT32_MIN (the leader passes against itself) and their
+    o_0 is 0 (only o's differences matter). The blob leaves both out (`to_blob`): o_1..o_{k-1},
+    then row L of T as T[L][L + 1], ..., T[L][L + k - 1], indices mod k. No checkpoint: the full
+    path.
 
     Shapes: dims [c] int, table [c, k + k * k] int32.
     """
@@ -482,12 +485,24 @@ def _pad4(data: bytes) -> bytes:
     return data + b"\0" * (-len(data) % 4)
 
 
+def _ee_head(count: int) -> int:
+    """Bytes of a format 3 section before its tables: count, rule, dims[count], padding."""
+    return (2 + 2 * count + 3) & ~3
+
+
 def blob_size(n: int, d: int, k: int, checkpoints: int | None = None) -> int:
     """Bytes of a blob (CRC included): format 2, or format 3 with that many checkpoints."""
     up = lambda x: (x + 3) & ~3  # noqa: E731
-    ee = 0 if checkpoints is None else EE_HEADER + 4 * checkpoints * (k + k * k)
+    ee = 0 if checkpoints is None else _ee_head(checkpoints) + 4 * checkpoints * (k * k - 1)
     return (BLOB_HEADER + up(2 * d) + up(2 * n * d) + up(2 * n) + up(n * (k - 1)) + 4 * (k - 1)
             + ee + 4)
+
+
+def _rotation(k: int) -> np.ndarray:
+    """[k, k - 1] indices into T's row-major [k, k]: row L's (L + j) mod k for j = 1..k - 1,
+    the off-diagonal thresholds in the order the blob stores them."""
+    lead = np.arange(k)[:, None]
+    return lead * k + (lead + np.arange(1, k)[None, :]) % k
 
 
 def _early_exit_bytes(ee: EarlyExit, n: int, k: int, model: FixedPointNavHD) -> bytes:
@@ -495,9 +510,13 @@ def _early_exit_bytes(ee: EarlyExit, n: int, k: int, model: FixedPointNavHD) -> 
     table = np.asarray(ee.table, dtype=np.int64)
     if table.shape != (len(dims), k + k * k) or np.any(np.abs(table + 0.5) > 2**31):
         raise ValueError(f"early-exit table must be [{len(dims)}, {k + k * k}] int32")
-    slots = list(dims) + [0] * (EE_MAX - len(dims))
-    return (struct.pack("<BBH4H", len(dims), int(ee.rule), 0, *slots)
-            + table.astype("<i4").tobytes())
+    t = table[:, k:]
+    if np.any(t[:, np.arange(k) * (k + 1)] != -(2**31)) or np.any(table[:, 0] != 0):
+        raise ValueError("early-exit table: o_0 must be 0 and T[L][L] INT32_MIN (the blob "
+                         "leaves them out; early_exit.to_table writes them so)")
+    head = struct.pack(f"<BB{len(dims)}H", len(dims), int(ee.rule), *dims)
+    rows = np.concatenate([table[:, 1:k], t[:, _rotation(k).reshape(-1)]], axis=1)
+    return head.ljust(_ee_head(len(dims)), b"\0") + rows.astype("<i4").tobytes()
 
 
 def to_blob(model: FixedPointNavHD) -> bytes:
@@ -546,14 +565,21 @@ def from_blob(blob: bytes) -> FixedPointNavHD:
     count = None
     if fmt == BLOB_FORMAT_EARLY:
         at = blob_size(n, d, k) - 4
-        if len(blob) < at + EE_HEADER + 4:
+        if len(blob) < at + 4:
             raise ValueError("format 3 blob without its early-exit section")
-        count, rule, zero, *slots = struct.unpack_from("<BBH4H", blob, at)
-        if count > EE_MAX or zero or any(slots[count:]):
-            raise ValueError(f"bad early-exit section: {count} checkpoints, {slots}")
-        _check_checkpoints(tuple(slots[:count]), n, fine_start)
+        count, rule = blob[at], blob[at + 1]
+        if count > EE_MAX:
+            raise ValueError(f"bad early-exit section: {count} checkpoints")
+        # the first format 3 layout (u16 0, u16 dims[4], o[k] and all of T[k][k]; never
+        # shipped): its length (navhd_model_parse refuses it by its length too)
+        if len(blob) == blob_size(n, d, k) + 12 + 4 * count * (k + k * k):
+            raise ValueError("format 3 blob in the first early-exit layout (12 + 4 (k + k k) "
+                             "bytes a checkpoint): export the model again with `navhd export`")
     if len(blob) != blob_size(n, d, k, count):
         raise ValueError(f"blob is {len(blob)} bytes, shape says {blob_size(n, d, k, count)}")
+    if count is not None:
+        slots = struct.unpack_from(f"<{count}H", blob, at + 2)
+        _check_checkpoints(tuple(slots), n, fine_start)
     (crc,) = struct.unpack_from("<I", blob, len(blob) - 4)
     if zlib.crc32(blob[:-4]) != crc:
         raise ValueError("blob CRC-32 mismatch")
@@ -572,9 +598,13 @@ def from_blob(blob: bytes) -> FixedPointNavHD:
     k_q = take("<i4", k - 1).astype(np.int32)
     ee = None
     if count is not None:
-        off += EE_HEADER
-        table = take("<i4", count * (k + k * k)).reshape(count, k + k * k).astype(np.int32)
-        ee = EarlyExit(int(rule), np.array(slots[:count], dtype=np.int64), table)
+        off += _ee_head(count)
+        rows = take("<i4", count * (k * k - 1)).reshape(count, k * k - 1).astype(np.int64)
+        t = np.full((count, k * k), -(2**31), dtype=np.int64)
+        t[:, _rotation(k).reshape(-1)] = rows[:, k - 1:]
+        table = np.concatenate([np.zeros((count, 1), np.int64), rows[:, : k - 1], t],
+                               axis=1).astype(np.int32)
+        ee = EarlyExit(int(rule), np.array(slots, dtype=np.int64), table)
     return FixedPointNavHD(int(version), int(shift), float(scale), max_range_mm, b_q, b_phase,
                            c_q.astype(np.int8), k_q, int(fine_start), int(fine_shift), ee)
 
