@@ -21,8 +21,8 @@ from navhd_bringup.experiments.spec import (
 )
 from navhd_bringup.experiments.units import DqnUnit, ImitationUnit, TestUnit, set_args
 
-SHIPPED = ["early-exit", "early-exit-44", "early-exit-48", "fig4a", "fig4b", "fig4c", "fig4d",
-           "fig5a", "fig5b", "robust", "robust-long", "table4"]
+SHIPPED = ["early-exit", "fig4a", "fig4b", "fig4c", "fig4d", "fig5a", "fig5b", "robust",
+           "robust-long", "table4"]
 
 GOOD = {
     "name": "tiny", "title": "a tiny experiment", "figure": "Fig. 0",

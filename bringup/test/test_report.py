@@ -324,6 +324,7 @@ def test_recipe_is_read_from_the_run_id():
     for run, model, recipe in [("navhd-s0", "navhd", "paper"),
                                ("navhd-d108-s3", "navhd", "paper"),
                                ("navhd-robust-s2", "navhd", "robust"),
+                               ("navhd-robust-adv44-s7", "navhd", "robust-adv44"),
                                ("navhd-robust-mix-s2", "navhd", "robust-mix"),
                                ("navhd-robust-select-d108-s0", "navhd", "robust-select"),
                                ("dnn-qual-robust-d108-s1", "dnn-qual", "robust"),

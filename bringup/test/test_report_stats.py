@@ -94,3 +94,15 @@ def test_compare_gives_one_row_per_baseline_in_order():
     assert dnn.ours.lo < 12.0 < dnn.ours.hi
     assert dnn.welch_p < 0.001 and dnn.mann_whitney_p == pytest.approx(2 / math.comb(10, 5))
     assert react.welch_p > 0.5 and react.mann_whitney_p > 0.5
+
+
+def test_ratio_ci_is_the_ratio_of_means_with_a_seeded_interval_around_it():
+    a, b = [5.0, 6.0, 7.0, 6.5], [6.0, 6.2, 5.8, 6.4]
+    r, lo, hi = stats.ratio_ci(a, b)
+    assert r == pytest.approx(np.mean(a) / np.mean(b))
+    assert lo < r < hi and (lo, hi) == stats.ratio_ci(a, b)[1:]  # the same seed, the same CI
+    assert stats.ratio_ci(a, [x * 2 for x in a])[0] == pytest.approx(0.5)
+    wide = stats.ratio_ci([1.0, 11.0, 2.0, 10.0], b)
+    assert wide[2] - wide[1] > hi - lo  # more spread, a wider interval
+    assert math.isnan(stats.ratio_ci([1.0], b)[1]) and stats.ratio_ci([1.0], [2.0])[0] == 0.5
+    assert all(math.isnan(x) for x in stats.ratio_ci(a, [0.0, 0.0]))

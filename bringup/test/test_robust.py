@@ -12,7 +12,14 @@ import pytest
 import yaml
 from navhd_bringup.experiments import schema, worker
 from navhd_bringup.experiments.plan import Pass, expand, load_with_sources
-from navhd_bringup.experiments.spec import DQNStage, SpecError, TestStage, load_spec, parse_spec
+from navhd_bringup.experiments.spec import (
+    DQNStage,
+    SpecError,
+    TestStage,
+    load_spec,
+    parse_spec,
+    run_id,
+)
 from navhd_bringup.experiments.units import DqnUnit, TestUnit
 from navhd_bringup.experiments.worker import float_episodes
 from navhd_bringup.recipes import SELECTION_RULE
@@ -107,6 +114,26 @@ def test_recipe_and_recipes_keys_are_checked() -> None:
                            "policy": "oracle", "recipes": "paper"})
     with pytest.raises(SpecError, match="recipes must be a non-empty list"):
         parse_spec(base)
+
+
+def test_a_variant_names_its_runs_and_is_checked() -> None:
+    stage = {"kind": "dqn", "models": ["navhd"], "seeds": [0], "episodes": 1, "eval_every": 1,
+             "eval_episodes": 1, "recipe": "robust"}
+    spec = parse_spec({"name": "v", "title": "t", "figure": "f", "stages": [
+        {**stage, "name": "a"}, {**stage, "name": "b", "variant": "adv44"}]})
+    assert [run_id("navhd", 8, 0, s.recipe, s.variant) for s in spec.stages_of(DQNStage)] == [
+        "navhd-robust-s0", "navhd-robust-adv44-s0"]
+    for bad in ("s3", "d108", "Adv", "a-b", "", 7, "mix"):  # robust + mix is robust-mix's
+        raw = {"name": "v", "title": "t", "figure": "f", "stages": [
+            {**stage, "variant": bad}, {**stage, "name": "b", "variant": "other"}]}
+        if bad == "":
+            parse_spec(raw)  # no variant: the recipe's plain runs
+            continue
+        with pytest.raises(SpecError, match="variant"):
+            parse_spec(raw)
+    with pytest.raises(SpecError, match="appears in stages"):  # the same variant twice
+        parse_spec({"name": "v", "title": "t", "figure": "f", "stages": [
+            {**stage, "variant": "x"}, {**stage, "name": "b", "variant": "x"}]})
 
 
 def test_oracle_as_a_test_policy_and_an_eval_baseline(tmp_path: Path, navhd_cli: Navhd) -> None:

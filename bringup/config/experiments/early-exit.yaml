@@ -1,22 +1,55 @@
 # Issue 16: NavHD trained so that a prefix of its dimensions decides (the advantage envelope,
-# `advantage_tau`, docs/EARLY_TERMINATION.md) under the shipped recipe (robust), 5 training
-# seeds x 3,000 episodes, against the shipped recipe's own runs in `robust-long` (same seeds,
-# same test seeds 500000 + s and worlds: paired by seed). tau 40 lies in the gap the round-2
-# sweep left between tau 32 (cheap, loses the driving) and tau 48 (drives, decides late). The
+# `advantage_tau`, docs/EARLY_TERMINATION.md) under the shipped recipe (robust), against that
+# recipe's own plain runs trained here (the control: the same seeds, test seeds 500000 + s and
+# worlds, so paired by seed; bit for bit robust-long's robust runs for seeds 0-4). tau 40, 44
+# and 48 place the trade-off between instructions and driving: 40 with 5 seeds, 44 (the one
+# that met both targets as point estimates on 5 seeds) and the control with 10, and 48 (at
+# parity in driving on 5 seeds) with 10 once tau 44 missed the field band at 10 seeds. The
 # firmware figures (instructions at the statistical rule's agreement) come from
-# `bench/bench_firmware.py --early-exit` on these runs' best.pt.
+# `bench/bench_firmware.py --early-exit` on these runs' best.pt. The early-exit model shipped
+# is chosen from the tau-44 runs by the rule in docs/EARLY_TERMINATION.md ("Shipping rule for
+# an early-exit model"), written before seeds 5-9 were trained.
 name: early-exit
 title: "Prefix-trained NavHD for early exit, under the shipped recipe"
 figure: "Issue 16"
 stages:
   - kind: dqn
+    name: robust
+    recipe: robust
+    models: [navhd]
+    seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+    episodes: 3000
+    eval_every: 100
+    eval_episodes: 20
+  - kind: dqn
     name: robust-adv40
     recipe: robust
+    variant: adv40
     models: [navhd]
     seeds: [0, 1, 2, 3, 4]
     episodes: 3000
     eval_every: 100
     eval_episodes: 20
     set: {fast_navhd: false, advantage_tau: 40}
+  - kind: dqn
+    name: robust-adv44
+    recipe: robust
+    variant: adv44
+    models: [navhd]
+    seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+    episodes: 3000
+    eval_every: 100
+    eval_episodes: 20
+    set: {fast_navhd: false, advantage_tau: 44}
+  - kind: dqn
+    name: robust-adv48
+    recipe: robust
+    variant: adv48
+    models: [navhd]
+    seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+    episodes: 3000
+    eval_every: 100
+    eval_episodes: 20
+    set: {fast_navhd: false, advantage_tau: 48}
   - {kind: test, name: nominal, episodes: 50, profile: nominal, policy: float}
   - {kind: test, name: field, episodes: 50, profile: field, policy: float}

@@ -15,7 +15,13 @@ from pathlib import Path
 
 from navhd_bringup.experiments import schema
 from navhd_bringup.experiments.plots import Bar, Series, bars_png, curves_png
-from navhd_bringup.experiments.stats import Summary, mann_whitney_p, summarize, welch_p
+from navhd_bringup.experiments.stats import (
+    Summary,
+    mann_whitney_p,
+    ratio_ci,
+    summarize,
+    welch_p,
+)
 from navhd_bringup.experiments.tables import Row, read_experiment
 
 MODEL_ORDER = ["navhd", "dnn", "reacthd", "dnn-qual", "reacthd-qual", "ldc", "ldc-bin",
@@ -28,8 +34,8 @@ ORACLE_POLICY = "oracle"
 
 def recipe_of(row: Row) -> str:
     """A row's training recipe, from its run id (spec.run_id: "navhd-s0", "navhd-d108-s0",
-    "navhd-robust-s0", "navhd-robust-d108-s0", "navhd-robust-mix-s0"); the CSVs name it nowhere
-    else."""
+    "navhd-robust-s0", "navhd-robust-d108-s0", "navhd-robust-mix-s0"), with its stage's variant
+    when it has one ("navhd-robust-adv44-s0": "robust-adv44"); the CSVs name it nowhere else."""
     parts = [p for p in str(row["run"])[len(str(row["model"])):].split("-") if p][:-1]
     named = [p for p in parts if not (p[:1] == "d" and p[1:].isdigit())]
     return "-".join(named) if named else PAPER_RECIPE
@@ -337,7 +343,7 @@ def episodes_section(rep: Sink, exp: str, rows: list[Row]) -> list[str]:
                 eps = [e for es in by_seed[(prof, g)].values() for e in es]
                 s = summarize([e[key] for e in eps])
                 hits = sum(e["collision"] for e in eps)
-                extra[g] = [str(s.n), _ci(s, digits), f"{hits}/{s.n}"]
+                extra[g] = [str(s.n), _ci(s, digits), f"{hits}/{s.n}", _ratio(samples, g, ref)]
                 if ceiling is not None:
                     extra[g].append(f"{_mean(samples[g]) / ceiling:.2f}" if ceiling > 0
                                     else "–")
@@ -345,13 +351,26 @@ def episodes_section(rep: Sink, exp: str, rows: list[Row]) -> list[str]:
             out.append("")
             head = ["model", "n (seeds)", f"mean {name}", "95% CI (seeds)", "Welch p vs NavHD",
                     "Mann-Whitney p vs NavHD", "n (episodes)", "95% CI (episodes)",
-                    "collisions", *(["of the oracle's"] if ceiling is not None else []),
+                    "collisions", "ratio to the reference [95% CI]",
+                    *(["of the oracle's"] if ceiling is not None else []),
                     "paper"]
             table = f"{prof} {key}"
             out += _table(head, _comparison_rows(
                 samples, {g: ref for g in mine}, {g: g.label(many, recipes) for g in mine},
                 digits, {g: _paper(exp, table, g) for g in mine}, extra))
     return out
+
+
+def _ratio(samples: dict[Group, list[float]], g: Group, ref: Group | None) -> str:
+    """mean(g) / mean(ref) over seeds with its bootstrap interval: what "within 5% of" asks."""
+    if ref is None or ref not in samples:
+        return "–"
+    if g == ref:
+        return "1 (reference)"
+    r, lo, hi = ratio_ci(samples[g], samples[ref])
+    if math.isnan(r):
+        return "–"
+    return f"{r:.2f}" if math.isnan(lo) else f"{r:.2f} [{lo:.2f}, {hi:.2f}]"
 
 
 def _episode_group(r: Row) -> Group:

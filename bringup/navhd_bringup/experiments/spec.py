@@ -16,6 +16,7 @@ hour of training. `Spec.shrink` gives the reduced passes: `--smoke`, `--seeds K`
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,10 +43,13 @@ SMOKE_DQN_SET = {"learning_starts": 64}  # so a few updates happen inside 6 epis
 SMOKE_IMITATION_SET = {"max_epochs": 3}
 
 
-def run_id(model: str, sensors: int, seed: int, recipe: str = "paper") -> str:
+def run_id(model: str, sensors: int, seed: int, recipe: str = "paper", variant: str = "") -> str:
     """"navhd-s0" for the robot's 8 sonars, "navhd-d108-s0" for a ring of 108; a recipe other
-    than the paper's is named too: "navhd-robust-s0"."""
+    than the paper's is named too: "navhd-robust-s0", and a stage's variant after it (one
+    recipe with other `set` values in one experiment): "navhd-robust-adv44-s0"."""
     name = model if recipe == "paper" else f"{model}-{recipe}"
+    if variant:
+        name += f"-{variant}"
     if sensors == DEFAULT_SENSORS:
         return f"{name}-s{seed}"
     return f"{name}-d{sensors}-s{seed}"
@@ -70,6 +74,9 @@ class DQNStage:
     kind: str = "dqn"
     recipe: str = "paper"
     """`navhd train --recipe` (navhd_bringup.recipes); its runs' ids name it unless paper."""
+    variant: str = ""
+    """Named in its runs' ids after the recipe, so that stages of one recipe that differ in
+    `set` (tau 40, 44, 48) live in one experiment and its report tells them apart."""
 
     def settings_for(self, model: str) -> dict[str, Any]:
         """`--set` values for one model: the stage's, then the model's own on top."""
@@ -196,7 +203,8 @@ _TOP_KEYS = {"name": True, "title": True, "figure": True, "stages": True, "comme
 _STAGE_KEYS: dict[str, dict[str, bool]] = {  # key -> required
     "dqn": {"kind": True, "name": False, "models": True, "seeds": True, "sensors": False,
             "episodes": True, "eval_every": True, "eval_episodes": True, "profile": False,
-            "set": False, "model_set": False, "recipe": False},
+            "set": False, "model_set": False, "recipe": False,
+            "variant": False},
     "imitation": {"kind": True, "name": False, "models": True, "seeds": True, "sensors": True,
                   "minutes": False, "dataset_seed": False, "eval_episodes": False, "set": False},
     "test": {"kind": True, "name": False, "source": False, "models": False, "episodes": True,
@@ -246,7 +254,8 @@ def _parse_stage(raw: Any, experiment: str, where: str) -> Stage:
             eval_every=_count(st["eval_every"], f"{where}: eval_every"),
             eval_episodes=_count(st["eval_episodes"], f"{where}: eval_episodes"),
             profile=_profile(st.get("profile", recipe.profile), f"{where}: profile"),
-            overrides=overrides, model_overrides=model_overrides, recipe=recipe.name)
+            overrides=overrides, model_overrides=model_overrides, recipe=recipe.name,
+            variant=_variant(st.get("variant", ""), recipe.name, f"{where}: variant"))
         for model in models:
             _check_dqn_settings(model, stage.settings_for(model), f"{where}: set ({model})")
         return stage
@@ -311,8 +320,8 @@ def _check_unique(spec: Spec, where: str) -> None:
         for model in st.models:
             for sensors in st.sensors:
                 for seed in st.seeds:
-                    rid = run_id(model, sensors, seed,
-                                 st.recipe if isinstance(st, DQNStage) else "paper")
+                    rid = (run_id(model, sensors, seed, st.recipe, st.variant)
+                           if isinstance(st, DQNStage) else run_id(model, sensors, seed))
                     if rid in seen:
                         raise SpecError(f"{where}: run {rid} appears in stages {seen[rid]!r} "
                                         f"and {st.name!r}; one experiment holds each run once")
@@ -388,6 +397,22 @@ def _recipe(raw: Any, where: str) -> Any:
     if raw not in RECIPES:
         raise SpecError(f"{where}: unknown recipe {raw!r}; known: {sorted(RECIPES)}")
     return RECIPES[raw]
+
+
+def _variant(raw: Any, recipe: str, where: str) -> str:
+    """A short lower-case name; never one a run id's own parts could be read as (a seed "s3", a
+    sensor count "d108") nor one that, after its recipe, spells another recipe."""
+    from navhd_bringup.recipes import RECIPES
+
+    if raw == "":
+        return ""
+    if not isinstance(raw, str) or not re.fullmatch(r"[a-z][a-z0-9]{0,15}", raw) \
+            or re.fullmatch(r"[sd][0-9]+", raw):
+        raise SpecError(f"{where}: must be 1-16 lower-case letters and digits starting with a "
+                        f"letter, not s<N> or d<N> (run ids use those), got {raw!r}")
+    if f"{recipe}-{raw}" in RECIPES or (recipe == "paper" and raw in RECIPES):
+        raise SpecError(f"{where}: {raw!r} after recipe {recipe!r} reads as another recipe")
+    return raw
 
 
 def _profile(raw: Any, where: str) -> str:

@@ -91,6 +91,33 @@ def summarize(values: Sequence[float] | np.ndarray, *, resamples: int = RESAMPLE
     return Summary(n=int(x.size), mean=mean, lo=lo, hi=hi)
 
 
+def ratio_ci(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray, *,
+             resamples: int = RESAMPLES, level: float = LEVEL,
+             seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """mean(a) / mean(b) and its percentile bootstrap interval, each sample resampled on its
+    own (a model's seeds against a reference's: "within 5% of" is a question about this ratio).
+
+    Returns (ratio, lo, hi); the interval is (NaN, NaN) when either sample has fewer than two
+    values, and everything is NaN when mean(b) is not positive (no ratio to speak of).
+    """
+    x, y = _as_sample(a), _as_sample(b)
+    if not x.size or not y.size or y.mean() <= 0:
+        return math.nan, math.nan, math.nan
+    ratio = float(x.mean() / y.mean())
+    if x.size < 2 or y.size < 2:
+        return ratio, math.nan, math.nan
+    rng = np.random.Generator(np.random.PCG64(seed))
+    ratios = np.empty(resamples)
+    for start in range(0, resamples, _CHUNK):
+        stop = min(start + _CHUNK, resamples)
+        mx = x[rng.integers(0, x.size, size=(stop - start, x.size))].mean(axis=1)
+        my = y[rng.integers(0, y.size, size=(stop - start, y.size))].mean(axis=1)
+        ratios[start:stop] = mx / np.where(my > 0, my, np.nan)
+    alpha = (1.0 - level) / 2.0
+    lo, hi = np.nanquantile(ratios, [alpha, 1.0 - alpha])
+    return ratio, float(lo), float(hi)
+
+
 def welch_p(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
     """Two-sided p-value of Welch's t-test (means differ, variances not assumed equal).
 

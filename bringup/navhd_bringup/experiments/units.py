@@ -122,7 +122,7 @@ class DqnUnit(Unit):
 
     def __init__(self, experiment: str, stage: DQNStage, model: str, seed: int, sensors: int,
                  target: int, goal: int, results: Path) -> None:
-        rid = run_id(model, sensors, seed, stage.recipe)
+        rid = run_id(model, sensors, seed, stage.recipe, stage.variant)
         self.dir = results / experiment / "runs" / rid
         super().__init__(experiment, stage.name, rid, self.dir / BOOK)
         self.log = self.dir / "train.log"

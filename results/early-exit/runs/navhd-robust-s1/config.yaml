@@ -23,15 +23,14 @@ trainer:
   max_grad_norm: 10.0
   huber_delta: 1.0
   num_envs: 8
-  fast_navhd: false
+  fast_navhd: true
   n_step: 1
   per_alpha: 0.0
   per_beta0: 0.4
   per_beta_episodes: 3000
   per_eps: 0.001
   progress_reward: 0.0
-model_hyper:
-  advantage_tau: 40
+model_hyper: {}
 resumes: 0
 recipe: robust
 recipe_settings:
@@ -50,4 +49,3 @@ model_hyper_full:
   d: 8
   k: 4
   sigma: 1.0
-  advantage_tau: 40
