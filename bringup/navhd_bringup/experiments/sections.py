@@ -343,7 +343,9 @@ def episodes_section(rep: Sink, exp: str, rows: list[Row]) -> list[str]:
                 eps = [e for es in by_seed[(prof, g)].values() for e in es]
                 s = summarize([e[key] for e in eps])
                 hits = sum(e["collision"] for e in eps)
-                extra[g] = [str(s.n), _ci(s, digits), f"{hits}/{s.n}", _ratio(samples, g, ref)]
+                extra[g] = [str(s.n), _ci(s, digits), f"{hits}/{s.n}"]
+                if key == "distance":  # a ratio of rewards, which cross zero, says nothing
+                    extra[g].append(_ratio(samples, g, ref))
                 if ceiling is not None:
                     extra[g].append(f"{_mean(samples[g]) / ceiling:.2f}" if ceiling > 0
                                     else "–")
@@ -351,7 +353,8 @@ def episodes_section(rep: Sink, exp: str, rows: list[Row]) -> list[str]:
             out.append("")
             head = ["model", "n (seeds)", f"mean {name}", "95% CI (seeds)", "Welch p vs NavHD",
                     "Mann-Whitney p vs NavHD", "n (episodes)", "95% CI (episodes)",
-                    "collisions", "ratio to the reference [95% CI]",
+                    "collisions",
+                    *(["ratio to the reference [95% CI]"] if key == "distance" else []),
                     *(["of the oracle's"] if ceiling is not None else []),
                     "paper"]
             table = f"{prof} {key}"
