@@ -44,6 +44,26 @@ stages:
     episodes: 3000
     eval_every: 100
     eval_episodes: 20
+  # validation at 100 episodes (docs/ROBUST.md, "Validation at 100 episodes"), added after the
+  # variants tied at 20: the same recipes and seeds, 5x the validation episodes
+  - kind: dqn
+    name: robust-val100
+    recipe: robust
+    variant: val100
+    models: [navhd]
+    seeds: [0, 1, 2, 3, 4]
+    episodes: 3000
+    eval_every: 100
+    eval_episodes: 100
+  - kind: dqn
+    name: robust-select-val100
+    recipe: robust-select
+    variant: val100
+    models: [navhd]
+    seeds: [0, 1, 2, 3, 4]
+    episodes: 3000
+    eval_every: 100
+    eval_episodes: 100
   - {kind: test, name: nominal, episodes: 50, profile: nominal, policy: float}
   - {kind: test, name: field, episodes: 50, profile: field, policy: float}
   - {kind: test, name: heldout-wide, episodes: 50, profile: heldout-wide, policy: float}
