@@ -1,4 +1,7 @@
-"""The runner's pure parts: overrides, command lines, scenario files."""
+"""The runner's pure parts: overrides, command lines, scenario files, the stop's escalation."""
+
+import io
+import threading
 
 import pytest
 import yaml
@@ -54,34 +57,44 @@ def test_unknown_scenario_and_override_node_are_refused():
         Runner("sim_policy", overrides={"learner_node": {"a": 1}}).start()
 
 
-STUBBORN = ("import signal, sys, time\n"
+STUBBORN = ("import signal\n"
             "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
             "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
             "print('ready', flush=True)\n"
-            "time.sleep(120)\n")
+            "while True:\n"
+            "    signal.pause()  # only SIGKILL ends it\n")
+
+
+class ReadyLog(io.StringIO):
+    """The runner's output, with an event set once `want` nodes have printed "ready"."""
+
+    def __init__(self, want: int) -> None:
+        super().__init__()
+        self.want, self.seen, self.all_ready = want, 0, threading.Event()
+
+    def write(self, text: str) -> int:
+        self.seen += sum(line.endswith("] ready") for line in text.splitlines())
+        if self.seen >= self.want:
+            self.all_ready.set()
+        return super().write(text)
 
 
 def test_stop_escalates_to_sigkill_and_says_what_each_survivor_was_doing(monkeypatch):
     """A node that ignores SIGINT and SIGTERM (a hang in its shutdown) is SIGKILLed and reaped;
     the log names it at each step with its threads' kernel states, and the total stop time."""
-    import io
     import signal
     import sys
-    import time
 
     from navhd_bringup import runner as runner_mod
 
     monkeypatch.setattr(runner_mod, "STOP_STEPS", (
         (signal.SIGINT, 0.5), (signal.SIGTERM, 0.5), (signal.SIGKILL, 15.0)))
-    out = io.StringIO()
+    out = ReadyLog(want=len(SCENARIOS["sim_policy"]))
     runner = Runner("sim_policy", out=out, insecure=True)
     monkeypatch.setattr(runner, "command", lambda spec: [sys.executable, "-c", STUBBORN])
     runner.start()
     try:
-        deadline = time.monotonic() + 60
-        while out.getvalue().count("] ready") < len(runner.nodes):
-            assert time.monotonic() < deadline, out.getvalue()
-            time.sleep(0.05)
+        assert out.all_ready.wait(60), out.getvalue()  # the handlers are in place: stop now
     finally:
         runner.stop()
     log = out.getvalue()
