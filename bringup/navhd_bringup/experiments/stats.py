@@ -52,6 +52,11 @@ def _as_sample(values: Sequence[float] | np.ndarray) -> np.ndarray:
     return x
 
 
+def _resample_means(x: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """The means of `count` resamples of x with replacement, each of x's size."""
+    return x[rng.integers(0, x.size, size=(count, x.size))].mean(axis=1)
+
+
 def bootstrap_ci(values: Sequence[float] | np.ndarray, *, resamples: int = RESAMPLES,
                  level: float = LEVEL, seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
     """Percentile bootstrap interval of the mean.
@@ -75,8 +80,7 @@ def bootstrap_ci(values: Sequence[float] | np.ndarray, *, resamples: int = RESAM
     means = np.empty(resamples)
     for start in range(0, resamples, _CHUNK):
         stop = min(start + _CHUNK, resamples)
-        idx = rng.integers(0, x.size, size=(stop - start, x.size))
-        means[start:stop] = x[idx].mean(axis=1)
+        means[start:stop] = _resample_means(x, stop - start, rng)
     alpha = (1.0 - level) / 2.0
     lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
     return float(lo), float(hi)
@@ -110,8 +114,8 @@ def ratio_ci(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray, *
     ratios = np.empty(resamples)
     for start in range(0, resamples, _CHUNK):
         stop = min(start + _CHUNK, resamples)
-        mx = x[rng.integers(0, x.size, size=(stop - start, x.size))].mean(axis=1)
-        my = y[rng.integers(0, y.size, size=(stop - start, y.size))].mean(axis=1)
+        mx = _resample_means(x, stop - start, rng)
+        my = _resample_means(y, stop - start, rng)
         ratios[start:stop] = mx / np.where(my > 0, my, np.nan)
     alpha = (1.0 - level) / 2.0
     lo, hi = np.nanquantile(ratios, [alpha, 1.0 - alpha])
