@@ -8,7 +8,9 @@
 # firmware figures (instructions at the statistical rule's agreement) come from
 # `bench/bench_firmware.py --early-exit` on these runs' best.pt. The early-exit model shipped
 # is chosen from the tau-44 runs by the rule in docs/EARLY_TERMINATION.md ("Shipping rule for
-# an early-exit model"), written before seeds 5-9 were trained.
+# an early-exit model"), written before seeds 5-9 were trained. Its recipe gate failed at 10
+# seeds (field 0.93x); tau 44 and the control then go to 30 seeds for one final look, declared
+# before seeds 10-29 trained ("Round 5" there).
 name: early-exit
 title: "Prefix-trained NavHD for early exit, under the shipped recipe"
 figure: "Issue 16"
@@ -17,7 +19,7 @@ stages:
     name: robust
     recipe: robust
     models: [navhd]
-    seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+    seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29]
     episodes: 3000
     eval_every: 100
     eval_episodes: 20
@@ -36,7 +38,7 @@ stages:
     recipe: robust
     variant: adv44
     models: [navhd]
-    seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+    seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29]
     episodes: 3000
     eval_every: 100
     eval_episodes: 20
