@@ -367,3 +367,7 @@ def test_recipes_get_their_own_rows_and_the_oracle_is_the_ceiling(tmp_path):
     assert oracle[2] == "8.00" and oracle[-2] == "1.00"
     assert _row(field, "navhd, paper recipe")[-2] == "0.25"
     assert _row(field, "navhd, robust recipe")[-2] == "0.38"
+    # the ratio to the reference keeps three decimals, so a 0.95 gate never reads a rounded 0.946
+    head = [c.strip() for c in field.splitlines()[2].strip("|").split("|")]
+    ratio = head.index("ratio to the reference [95% CI]")
+    assert _row(field, "navhd, robust recipe")[ratio] == "1.500 [1.50, 1.50]"

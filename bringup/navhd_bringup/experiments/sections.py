@@ -373,7 +373,8 @@ def _ratio(samples: dict[Group, list[float]], g: Group, ref: Group | None) -> st
     r, lo, hi = ratio_ci(samples[g], samples[ref])
     if math.isnan(r):
         return "–"
-    return f"{r:.2f}" if math.isnan(lo) else f"{r:.2f} [{lo:.2f}, {hi:.2f}]"
+    # three decimals on the point: a gate at 0.95 must not read 0.946 as "0.95"
+    return f"{r:.3f}" if math.isnan(lo) else f"{r:.3f} [{lo:.2f}, {hi:.2f}]"
 
 
 def _episode_group(r: Row) -> Group:
