@@ -44,7 +44,8 @@ class Bar:
     hi: float
 
 
-def _png(fig: Figure) -> bytes:
+def png_bytes(fig: Figure) -> bytes:
+    """A figure as PNG bytes that do not change between runs (no "Software" chunk)."""
     buf = io.BytesIO()
     FigureCanvasAgg(fig).print_png(buf, metadata={"Software": None})
     return buf.getvalue()
@@ -85,7 +86,7 @@ def curves_png(series: Sequence[Series], *, title: str, xlabel: str, ylabel: str
         ax.grid(True, alpha=0.3)
         if series or points:
             ax.legend(fontsize=8)
-        return _png(fig)
+        return png_bytes(fig)
 
 
 def bars_png(bars: Sequence[Bar], *, title: str, ylabel: str) -> bytes:
@@ -110,4 +111,4 @@ def bars_png(bars: Sequence[Bar], *, title: str, ylabel: str) -> bytes:
         ax.grid(True, axis="y", alpha=0.3)
         if names:
             ax.legend(fontsize=8)
-        return _png(fig)
+        return png_bytes(fig)
