@@ -68,7 +68,6 @@ def load(results: Path = RESULTS
 def render(variants, control) -> bytes:
     import matplotlib.style
     from matplotlib.figure import Figure
-
     from navhd_bringup.experiments.plots import png_bytes
 
     with matplotlib.style.context("default"):
@@ -77,15 +76,14 @@ def render(variants, control) -> bytes:
         for ax, world in zip(axes, WORLDS, strict=True):
             for k, (name, runs) in enumerate(sorted(variants.items())):
                 colour = f"C{k}"
-                xs = [x for x, _, _ in runs]
-                ys = [d[world] for _, _, d in runs]
-                ok = [a for _, a, _ in runs]
-                ax.scatter([x for x, a in zip(xs, ok) if a], [y for y, a in zip(ys, ok) if a],
-                           color=colour, s=18, label=f"{name} ({len(runs)} seeds)")
-                ax.scatter([x for x, a in zip(xs, ok) if not a],
-                           [y for y, a in zip(ys, ok) if not a], facecolors="none",
+                met = [(x, d[world]) for x, ok, d in runs if ok]
+                missed = [(x, d[world]) for x, ok, d in runs if not ok]
+                ax.scatter([x for x, _ in met], [y for _, y in met], color=colour, s=18,
+                           label=f"{name} ({len(runs)} seeds)")
+                ax.scatter([x for x, _ in missed], [y for _, y in missed], facecolors="none",
                            edgecolors=colour, s=18)
-                ax.scatter([statistics.fmean(xs)], [statistics.fmean(ys)], color=colour,
+                ax.scatter([statistics.fmean(x for x, _, _ in runs)],
+                           [statistics.fmean(d[world] for _, _, d in runs)], color=colour,
                            marker="D", s=70, edgecolors="black", zorder=3)
             ax.axhline(control[world], color="black", linewidth=1,
                        label="shipped recipe, mean over its seeds")
