@@ -3,7 +3,10 @@
 For each seed: the shipped policy's blob runs on a board; it learns for `minutes` of robot time
 (5 Hz frames) in the `field` profile, one robot, episodes back to back (a collision ends one and
 the robot is placed again), from its own reward (reinforcement) and/or a host teacher's labels
-(imitation: the scripted demonstrator, sent only where it disagrees); then learning is
+(imitation: a teacher's action, sent only where it disagrees: the scripted demonstrator, which
+sees the sonars as the robot does, or the full-state search oracle, navhd_sim.oracle, the
+ceiling of issue 15, which the host can run because it runs the simulator; on a real robot a
+person's teleop labels stand where these do); then learning is
 switched off and `trials` test episodes are played with the adapted C, beside the same episodes
 played zero-shot (the flashed C). The test episodes are `navhd eval`'s (one env each, the eval
 seed), so adapted and zero-shot pair up episode by episode; the learning episodes use other
@@ -21,6 +24,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -84,9 +88,9 @@ class ReferenceBoard:
             return int(infer(self._current(), s)[1][0])
         action, _ = ln.decide((stamp, 0), s)
         if ln.observe(adapt.nearest_mm(ranges_to_mm(ranges))):
+            # the learner restored the flashed C and switched itself off, keeping its counters
+            # (frames, updates, reward average) for the status, as the firmware does
             self.rollbacks += 1
-            self.rollback()
-            return action
         self.c_q, self.k_q = ln.c_q, ln.k_q
         return action
 
@@ -129,8 +133,9 @@ def _env(num_envs: int, seed: int) -> Any:
 
 
 def learn(board: Board, settings: Settings, minutes: float, seed: int,
-          teacher: Any = None) -> dict[str, Any]:
-    """`minutes` of robot time learning in the field: one robot, episodes back to back."""
+          teacher: str | None = None) -> dict[str, Any]:
+    """`minutes` of robot time learning in the field: one robot, episodes back to back;
+    `teacher` (TEACHERS) labels the frames where it would act otherwise."""
     from navhd.learn.envs import VectorStepper
     from navhd_bringup.experiments.hil import _FrameTap
 
@@ -138,6 +143,7 @@ def learn(board: Board, settings: Settings, minutes: float, seed: int,
     tap = _FrameTap(_env(1, LEARN_SEED_OFFSET + seed))
     stepper = VectorStepper(tap, seed=LEARN_SEED_OFFSET + seed)
     stamps = _Stamper()
+    want_for = None if teacher is None else teacher_for(teacher, tap.env, LEARN_SEED_OFFSET + seed)
     board.start(settings)
     distances: list[float] = []
     labels = 0
@@ -148,8 +154,8 @@ def learn(board: Board, settings: Settings, minutes: float, seed: int,
             ranges = tap.ranges[0]
             stamp = stamps.next()
             action = board.decide(stamp, ranges)
-            if teacher is not None:
-                want = int(teacher.act(ranges))
+            if want_for is not None:
+                want = want_for(ranges)
                 if want != action:
                     board.label(stamp, want)
                     labels += 1
@@ -184,15 +190,30 @@ def evaluate(board: Board, trials: int, seed: int) -> list[float]:
         tap.env.close()
 
 
-def teacher_for() -> Any:
-    from navhd.demonstrator import ScriptedDemonstrator
-    from navhd.layout import default_layout
+TEACHERS = ("demonstrator", "oracle")
 
-    return ScriptedDemonstrator(default_layout())
+
+def teacher_for(name: str, env: Any, seed: int) -> Callable[[np.ndarray], int]:
+    """The action a teacher wants for the robot's current frame: the demonstrator from its
+    ranges (metres), the oracle from the env's full state (it ignores the ranges; it reads the
+    state before the step, as the robot's decision is about to be applied)."""
+    if name == "demonstrator":
+        from navhd.demonstrator import ScriptedDemonstrator
+        from navhd.layout import default_layout
+
+        demo = ScriptedDemonstrator(default_layout())
+        return lambda ranges: int(demo.act(ranges))
+    if name == "oracle":
+        from navhd_sim.oracle import Oracle
+
+        oracle = Oracle(env, seed=seed)
+        one = np.zeros((env.num_envs, 1))
+        return lambda ranges: int(oracle.act_batch(one)[0])
+    raise ValueError(f"teacher must be one of {TEACHERS}, got {name!r}")
 
 
 def run(board: Board, settings: Settings, minutes: float, seeds: list[int], trials: int,
-        eval_seed: int, imitation: bool) -> dict[str, Any]:
+        eval_seed: int, teacher: str | None) -> dict[str, Any]:
     from navhd_bringup.experiments.stats import bootstrap_ci
 
     rows = []
@@ -200,7 +221,7 @@ def run(board: Board, settings: Settings, minutes: float, seeds: list[int], tria
     for seed in seeds:
         board.rollback()
         z = evaluate(board, trials, eval_seed + seed)
-        info = learn(board, settings, minutes, seed, teacher_for() if imitation else None)
+        info = learn(board, settings, minutes, seed, teacher)
         a = evaluate(board, trials, eval_seed + seed)
         zero += z
         adapted += a
@@ -209,7 +230,7 @@ def run(board: Board, settings: Settings, minutes: float, seeds: list[int], tria
     diff = np.asarray(adapted) - np.asarray(zero)
     return {
         "minutes": minutes, "trials": trials, "seeds": seeds, "settings": settings.__dict__,
-        "imitation": imitation, "rows": rows,
+        "imitation": teacher is not None, "teacher": teacher, "rows": rows,
         "zero_shot_mean": float(np.mean(zero)), "zero_shot_ci": bootstrap_ci(zero),
         "adapted_mean": float(np.mean(adapted)), "adapted_ci": bootstrap_ci(adapted),
         "paired_gain_mean": float(diff.mean()), "paired_gain_ci": bootstrap_ci(diff),
@@ -225,7 +246,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--trials", type=int, default=10)
     p.add_argument("--eval-seed", type=int, default=123)
-    p.add_argument("--imitation", action="store_true", help="the demonstrator's labels too")
+    p.add_argument("--imitation", action="store_true", help="a teacher's labels too")
+    p.add_argument("--teacher", choices=TEACHERS, default="demonstrator",
+                   help="who labels with --imitation (default: the scripted demonstrator)")
     p.add_argument("--no-reinforce", action="store_true")
     p.add_argument("--rate", type=int, default=adapt.DEFAULT_RATE)
     p.add_argument("--max-step", type=int, default=adapt.DEFAULT_MAX_STEP)
@@ -236,15 +259,16 @@ def main(argv: list[str] | None = None) -> int:
     mode = (0 if a.no_reinforce else adapt.REINFORCE) | (adapt.IMITATION if a.imitation else 0)
     settings = Settings(mode=mode, rate=a.rate, max_step=a.max_step, close_mm=a.close_mm,
                         rollback_below_q8=a.rollback_below_q8)
+    teacher = a.teacher if a.imitation else None
     blob = shipped_blob()
     if a.board == "reference":
         result = run(ReferenceBoard(blob), settings, a.minutes, a.seeds, a.trials, a.eval_seed,
-                     a.imitation)
+                     teacher)
     else:
         from navhd_bringup.experiments.adapt_board import FirmwareBoard  # QEMU only here
 
         with FirmwareBoard() as fw:
-            result = run(fw, settings, a.minutes, a.seeds, a.trials, a.eval_seed, a.imitation)
+            result = run(fw, settings, a.minutes, a.seeds, a.trials, a.eval_seed, teacher)
     result["board"] = a.board
     line = json.dumps({k: v for k, v in result.items() if k != "rows"})
     print(line, flush=True)
