@@ -3,14 +3,14 @@
 # recipe's own plain runs trained here (the control: the same seeds, test seeds 500000 + s and
 # worlds, so paired by seed; bit for bit robust-long's robust runs for seeds 0-4). tau 40, 44
 # and 48 place the trade-off between instructions and driving: 40 with 5 seeds, 44 (the one
-# that met both targets as point estimates on 5 seeds) and the control with 10, and 48 (at
-# parity in driving on 5 seeds) with 10 once tau 44 missed the field band at 10 seeds. The
+# that met both targets as point estimates on 5 seeds) and the control with 10, then 30, and 48
+# (at parity in driving on 5 seeds) with 10 once tau 44 missed the field band at 10 seeds. The
 # firmware figures (instructions at the statistical rule's agreement) come from
 # `bench/bench_firmware.py --early-exit` on these runs' best.pt. The early-exit model shipped
 # is chosen from the tau-44 runs by the rule in docs/EARLY_TERMINATION.md ("Shipping rule for
 # an early-exit model"), written before seeds 5-9 were trained. Its recipe gate failed at 10
-# seeds (field 0.93x); tau 44 and the control then go to 30 seeds for one final look, declared
-# before seeds 10-29 trained ("Round 5" there).
+# seeds (field 0.93x); tau 44 and the control then went to 30 seeds for one final look, declared
+# before seeds 10-29 trained ("Round 5" there), where it failed too (0.90x nominal, 0.95x field).
 name: early-exit
 title: "Prefix-trained NavHD for early exit, under the shipped recipe"
 figure: "Issue 16"
