@@ -12,7 +12,6 @@ results draw (the plot is rendered without varying metadata, as the report's are
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import re
 import statistics
@@ -31,10 +30,13 @@ RUN_ID = re.compile(r"navhd-robust(?:-(adv\d+))?-s(\d+)$")
 
 
 def seed_distance(results: Path, world: str, run: str) -> float:
-    """A run's test distance: the mean over its episodes in that world."""
+    """A run's test distance: the mean over its episodes in that world (the report's own
+    schema-checked reader, so a CSV off the episodes schema is refused the same way)."""
+    from navhd_bringup.experiments import schema
+    from navhd_bringup.experiments.tables import read_rows
+
     path = results / "tests" / world / f"{run}.csv"
-    with path.open(newline="") as f:
-        values = [float(r["distance"]) for r in csv.DictReader(f)]
+    values = [r["distance"] for r in read_rows(path, schema.EPISODES_COLUMNS)]
     if not values:
         raise ValueError(f"{path}: no test episodes")
     return statistics.fmean(values)
