@@ -9,6 +9,8 @@
   `model.pt`, by SELECTION_RULE, declared here before any run.
 - `robust-select`, `robust-mix`: robust's validation and selection over the paper's nominal
   training, or over training worlds half nominal and half randomized (`randomized-mix`).
+- `robust-rv`: robust's training, bit for bit, with best.pt re-validated: of its 5 best
+  evaluations, the best on 100 fresh validation worlds (navhd_bringup.revalidate).
 
 A recipe sets defaults: `--profile` and `--set` on the command line still win (and the run's
 config.yaml records the recipe, its settings and what was overridden).
@@ -35,11 +37,22 @@ class Recipe:
     select_best: bool = False
     """Keep best.pt by SELECTION_RULE."""
     doc: str = ""
+    revalidate_top: int = 0
+    """With select_best: best.pt from re-validating this many best evaluations (0: off)."""
+    revalidate_episodes: int = 0
+    """How many fresh validation worlds each of them plays."""
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
         if self.select_best:
             out["selection_rule"] = SELECTION_RULE
+        if self.revalidate_top:
+            from navhd_bringup.revalidate import revalidation_rule
+
+            out["selection_rule"] = revalidation_rule(self.revalidate_top,
+                                                      self.revalidate_episodes)
+        else:  # the recipes from before re-validation record exactly what they did then
+            del out["revalidate_top"], out["revalidate_episodes"]
         return out
 
 
@@ -63,6 +76,13 @@ RECIPES: dict[str, Recipe] = {
         select_best=True,
         doc="half the training episodes nominal, half randomized; validation and best.pt "
             "as robust"),
+    # Issue 16, docs/EARLY_TERMINATION.md round 6: the 20-episode validation's noise is about
+    # the size of a run's checkpoint-to-checkpoint differences near its peak.
+    "robust-rv": Recipe(
+        name="robust-rv", profile="randomized", eval_profile="randomized", select_best=True,
+        revalidate_top=5, revalidate_episodes=100,
+        doc="robust's training and validation; best.pt = of the 5 best evaluations, the best "
+            "on 100 fresh randomized validation worlds"),
 }
 
 

@@ -212,8 +212,14 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
     layout = getattr(env, "layout", layout)  # the sim's default layout when --sensors is unset
     eval_env = make_vector_env(cfg["eval_episodes"], seed + 10_000, env=cfg["env"],
                                profile=cfg.get("eval_profile", cfg["profile"]), layout=layout)
-    select = bool(cfg.get("recipe_settings", {}).get("select_best"))
+    settings = cfg.get("recipe_settings", {})
+    select = bool(settings.get("select_best"))
     best = _read_best(out) if select and ckpt is not None else None
+    candidates = None
+    if select and settings.get("revalidate_top"):
+        from navhd_bringup.revalidate import Candidates
+
+        candidates = Candidates(out, int(settings["revalidate_top"]))
     d = int(env.single_observation_space.shape[0])
     k = int(env.single_action_space.n)
     if ckpt is None:
@@ -236,6 +242,8 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
         trainer.observe(load_transitions(cfg["data"]))
     metrics = MetricsCSV(out / "metrics.csv", DQN_COLUMNS,
                          keep_until_episode=trainer.episodes if ckpt is not None else None)
+    if candidates is not None and ckpt is not None:
+        candidates.drop_after(trainer.episodes)
     tb = _tb_writer(out, purge_step=trainer.episodes if ckpt is not None else None)
     t0 = time.perf_counter()
     bar = progress_bar(cfg["episodes"], initial=trainer.episodes, enabled=progress, unit="ep",
@@ -268,6 +276,10 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
         save()
         if select and (best is None or row["eval_distance_mean"] > best["eval_distance_mean"]):
             best = _keep_best(out, row)
+        if candidates is not None:
+            candidates.offer(row, lambda path: save_checkpoint(
+                path, model_name=cfg["model"], hyper=model.hyper, layout=layout, model=model,
+                extra={"config": cfg, "episode": row["episode"]}))
         bar.set_postfix(eval_reward=f"{stats['reward_mean']:.1f}")
 
     def on_episode(stats) -> None:
@@ -285,11 +297,28 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
     last = _last_episode(out / "metrics.csv")
     if last != trainer.episodes:
         on_eval()
+    if candidates is not None:
+        _revalidate(cfg, out, candidates, layout=layout)
     bar.close()
     tb.close()
     env.close()
     eval_env.close()
     return 0
+
+
+def _revalidate(cfg: dict[str, Any], out: Path, candidates: Any, layout: Any) -> None:
+    from navhd_bringup.revalidate import REVALIDATION_SEED_OFFSET, play
+
+    settings = cfg["recipe_settings"]
+    episodes = int(settings["revalidate_episodes"])
+    seed = cfg["seed"] + REVALIDATION_SEED_OFFSET
+    profile = cfg.get("eval_profile", cfg["profile"])
+    best = candidates.revalidate(
+        out, lambda path: play(path, episodes, seed, cfg["env"], profile, layout),
+        rule=settings["selection_rule"])
+    print(f"navhd train: best.pt = episode {best['episode']} "
+          f"({best['revalidation_distance_mean']:.2f} m on {episodes} re-validation worlds)",
+          file=sys.stderr)
 
 
 def _read_best(out: Path) -> dict[str, Any] | None:
