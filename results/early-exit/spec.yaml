@@ -11,6 +11,8 @@
 # an early-exit model"), written before seeds 5-9 were trained. Its recipe gate failed at 10
 # seeds (field 0.93x); tau 44 and the control then went to 30 seeds for one final look, declared
 # before seeds 10-29 trained ("Round 5" there), where it failed too (0.90x nominal, 0.95x field).
+# Round 6 (declared there before it ran): tau 44 under recipe robust-rv, the same training with
+# best.pt re-validated on 100 fresh worlds, against the same control.
 name: early-exit
 title: "Prefix-trained NavHD for early exit, under the shipped recipe"
 figure: "Issue 16"
@@ -53,5 +55,15 @@ stages:
     eval_every: 100
     eval_episodes: 20
     set: {fast_navhd: false, advantage_tau: 48}
+  - kind: dqn
+    name: robust-rv-adv44
+    recipe: robust-rv
+    variant: adv44
+    models: [navhd]
+    seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29]
+    episodes: 3000
+    eval_every: 100
+    eval_episodes: 20
+    set: {fast_navhd: false, advantage_tau: 44}
   - {kind: test, name: nominal, episodes: 50, profile: nominal, policy: float}
   - {kind: test, name: field, episodes: 50, profile: field, policy: float}
