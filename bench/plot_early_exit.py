@@ -26,7 +26,8 @@ WORLDS = ("nominal", "field")
 INSTRUCTIONS_TARGET = 2630
 AGREEMENT_TARGET = 0.995
 BAND = 0.95  # the shipping rule's recipe gate (docs/EARLY_TERMINATION.md)
-RUN_ID = re.compile(r"navhd-robust(?:-(adv\d+))?-s(\d+)$")
+# a prefix-trained run: its variant (adv44), after the recipe robust-rv when it re-validated
+RUN_ID = re.compile(r"navhd-robust-((?:rv-)?adv\d+)-s(\d+)$")
 
 
 def seed_distance(results: Path, world: str, run: str) -> float:
@@ -50,7 +51,7 @@ def load(results: Path = RESULTS
     variants: dict[str, list[tuple[float, bool, dict[str, float]]]] = {}
     for path, m in bench.items():
         match = RUN_ID.fullmatch(Path(path).parent.name)
-        if match is None or match[1] is None:
+        if match is None:
             raise ValueError(f"bench entry {path!r} is not a prefix-trained run of early-exit")
         stat = m["stat"]
         run = Path(path).parent.name

@@ -112,3 +112,23 @@ def test_robust_rv_trains_as_robust_and_keeps_the_revalidated_best(
 def test_the_recipes_from_before_record_no_revalidation_setting() -> None:
     assert "revalidate_top" not in get_recipe("robust").to_dict()
     assert get_recipe("robust-rv").to_dict()["revalidate_top"] == 5
+
+
+def test_an_extended_run_revalidates_over_all_its_evaluations(
+        tmp_path: Path, navhd_cli: Navhd) -> None:
+    run = tmp_path / "rv"
+    common = ["--no-progress"]
+    navhd_cli("train", "--recipe", "robust-rv", "--seed", "2", "--episodes", "20",
+              "--eval-every", "10", "--eval-episodes", "2", "--set", "learning_starts=100",
+              "--out", str(run), *common)
+    first = json.loads((run / "best.json").read_text())
+    assert len(first["candidates"]) == 3  # episodes 0, 10, 20: fewer than 5
+    navhd_cli("train", "--resume", str(run), "--episodes", "70", *common)
+    best = json.loads((run / "best.json").read_text())
+    rows = _evaluations(run)
+    assert [int(r["episode"]) for r in rows] == list(range(0, 80, 10))
+    top = sorted(rows, key=lambda r: (-float(r["eval_distance_mean"]), int(r["episode"])))[:5]
+    assert sorted(c["episode"] for c in best["candidates"]) == \
+        sorted(int(r["episode"]) for r in top)
+    kept = sorted(p.name for p in (run / CANDIDATES).glob("*.pt"))
+    assert kept == sorted(f"ep{int(r['episode']):06d}.pt" for r in top)

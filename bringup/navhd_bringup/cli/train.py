@@ -3,7 +3,8 @@
 Writes into --out: config.yaml (every setting and the seed), metrics.csv (one row per
 evaluation), model.pt (checkpoint, rewritten atomically at every evaluation), tb/ (TensorBoard);
 with a recipe that selects (`--recipe robust`, navhd_bringup.recipes), best.pt and best.json (the
-checkpoint the pre-declared rule picks, and why).
+checkpoint the pre-declared rule picks, and why); with one that re-validates (`--recipe
+robust-rv`), candidates/ too: slim snapshots of the best evaluations (navhd_bringup.revalidate).
 `navhd train --resume DIR` continues a DQN run from its last checkpoint (e.g. after kill -9):
 metrics rows written after that checkpoint are dropped and the run goes on appending.
 """
