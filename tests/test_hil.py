@@ -185,3 +185,37 @@ def test_navhd_eval_firmware_refuses_what_it_cannot_run(tmp_path, capsys):
     bad.write_bytes(b"not a checkpoint")
     assert main(["eval", "--model", str(bad), "--firmware"]) == 2
     assert "navhd eval:" in capsys.readouterr().err
+
+
+EARLY_EXIT = SHIPPED.parents[1] / "navhd_early_exit" / "model.pt"
+
+
+def test_the_early_exit_model_drives_with_the_firmware_stopping_early(image, capsys):
+    """`navhd eval --firmware --early-exit stat`: the blob on board is format 3 (the firmware
+    stops at its checkpoint), every step is the reference's early decision (infer_early), and
+    most decisions stop before the last dimension."""
+    import json
+
+    import numpy as np
+
+    from navhd.export.fixed_point import from_blob, infer_early, observe_q15
+    from navhd_bringup.cli import main
+    from navhd_bringup.experiments.hil import FirmwareLoop
+
+    with FirmwareLoop(image, early_exit="stat") as loop:
+        result = loop.run(EARLY_EXIT, "field", EPISODES, SEED)
+        (_, blob, _), = loop._exports.values()
+    model = from_blob(blob)
+    assert model.early_exit is not None
+    assert result.reference_mismatches == 0 and result.failsafe_stops == 0
+    assert result.agreement >= 0.95, result.summary()
+    _, _, dims = infer_early(model, observe_q15(result.ranges, model))
+    assert (dims < model.n).mean() > 0.5
+    assert main(["eval", "--model", str(EARLY_EXIT), "--firmware", "--early-exit", "stat",
+                 "--profile", "field", "--episodes", str(EPISODES), "--seed", str(SEED)]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["early_exit"] == "stat"
+    assert out["distance_mean"] == pytest.approx(
+        float(np.mean([e.distance for e in result.episodes])), abs=1e-9)
+    assert main(["eval", "--model", str(EARLY_EXIT), "--early-exit", "stat"]) == 2
+    assert "--early-exit is for --firmware" in capsys.readouterr().err

@@ -43,8 +43,10 @@ def require(tool: str) -> None:
             f"{tool} is not installed (apt: gcc-arm-none-eabi, qemu-system-arm)")
 
 
-def build_image(board: str, target: str) -> Path:
+def build_image(board: str, target: str, model_dir: Path | None = None) -> Path:
     """Configure (once) and build one target of a board's cross build; returns the ELF.
+    `model_dir`: another `navhd export` folder to link in instead of firmware/models (its own
+    build folder, named after it).
 
     Raises:
         FirmwareToolMissing: no ARM cross compiler.
@@ -54,6 +56,8 @@ def build_image(board: str, target: str) -> Path:
     if not TOOLCHAIN.is_file():
         raise RuntimeError(f"no firmware sources at {FIRMWARE_DIR} (needs a NavHD checkout)")
     out = REPO / "build" / f"firmware-{board.split('-')[0]}"
+    if model_dir is not None:
+        out = out.with_name(f"{out.name}-{Path(model_dir).name}")
     out.parent.mkdir(parents=True, exist_ok=True)
     # One build at a time per board folder: the two workers of `make test` (or a test beside
     # `make firmware`) would otherwise configure and write the same folder at once.
@@ -63,7 +67,9 @@ def build_image(board: str, target: str) -> Path:
         steps = []
         if not (out / "CMakeCache.txt").exists():
             steps.append(["cmake", "-S", str(FIRMWARE_DIR), "-B", str(out), *gen,
-                          f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}", f"-DNAVHD_BOARD={board}"])
+                          f"-DCMAKE_TOOLCHAIN_FILE={TOOLCHAIN}", f"-DNAVHD_BOARD={board}",
+                          *([f"-DNAVHD_MODEL_DIR={Path(model_dir).resolve()}"]
+                            if model_dir is not None else [])])
         steps.append(["cmake", "--build", str(out), "--target", target])
         for cmd in steps:
             done = subprocess.run(cmd, capture_output=True, text=True)

@@ -33,10 +33,11 @@ def need(tool: str) -> None:
         pytest.skip(f"{tool} is not installed (apt: gcc-arm-none-eabi / qemu-system-arm)")
 
 
-def build_image(board: str, target: str) -> Path:
-    """Configure (once) and build one target of a board's cross build; returns the ELF."""
+def build_image(board: str, target: str, model_dir: Path | None = None) -> Path:
+    """Configure (once) and build one target of a board's cross build (with another export
+    folder's model linked in: `model_dir`); returns the ELF."""
     need(_qemu.CROSS_GCC)
-    return _qemu.build_image(board, target)
+    return _qemu.build_image(board, target, model_dir)
 
 
 def qemu_image() -> Path:

@@ -33,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--firmware", action="store_true",
                         help="with --model: every action from the exported model running in "
                              "the app firmware under QEMU (hardware in the loop)")
+    parser.add_argument("--early-exit", choices=["none", "exact", "stat"], default="none",
+                        help="with --firmware: the blob sent stops early by this rule (blob "
+                             "format 3, as `navhd export --early-exit`); default none")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--profile", default="nominal", help="simulator profile")
     parser.add_argument("--seed", type=int, default=0)
@@ -46,6 +49,10 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     if args.episodes < 1:
         print("navhd eval: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    if args.early_exit != "none" and not args.firmware:
+        print("navhd eval: --early-exit is for --firmware (the float policy sums every "
+              "dimension)", file=sys.stderr)
         return 2
     if args.policy is not None:
         if args.firmware:
@@ -136,13 +143,13 @@ def run_firmware(args: argparse.Namespace) -> int:
         return 2
     try:
         firmware_checkpoint(args.model)  # refuses a non-NavHD or corrupt checkpoint, no QEMU yet
-        with FirmwareLoop() as hil:
+        with FirmwareLoop(early_exit=args.early_exit) as hil:
             result = hil.run(args.model, args.profile, args.episodes, args.seed)
     except (CheckpointError, ValueError, FirmwareLoopError) as exc:
         print(f"navhd eval: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({"model": "navhd", "checkpoint": str(args.model), "policy": "firmware",
-                      "profile": args.profile, "seed": args.seed,
+                      "early_exit": args.early_exit, "profile": args.profile, "seed": args.seed,
                       **summarize(result.episodes),
                       "agreement_with_float": result.agreement,
                       "reference_mismatches": result.reference_mismatches,

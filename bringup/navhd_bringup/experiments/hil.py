@@ -84,6 +84,8 @@ class HilResult:
     firmware_actions: np.ndarray = field(repr=False)
     frame_episodes: np.ndarray = field(repr=False)
     """[frames]: the episode (index into `episodes`) each frame belongs to."""
+    ranges: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0)))
+    """[frames, d]: the ranges (m) of each frame sent, as the firmware read them."""
 
     @property
     def episode_agreement(self) -> list[float]:
@@ -197,6 +199,8 @@ class FirmwareLoop:
         boot_timeout: s for QEMU to boot and the link handshake to complete.
         export_observations: simulator frames `navhd export` calibrates and checks on (its
             default 4000); fewer exports faster and quantizes a little differently.
+        early_exit: `navhd export --early-exit` for the blob sent: "none" (format 2, the full
+            path), "exact" or "stat" (format 3: the firmware stops at the exporter's checkpoint).
         baud: the link's line rate; chunks of an upload are paced at it (the robot's 115200).
         qemu_args: more qemu-system-arm options; ICOUNT by default (the round trip is ~2x
             shorter, see navhd_bringup.qemu.ICOUNT), () for QEMU's defaults.
@@ -207,9 +211,13 @@ class FirmwareLoop:
 
     def __init__(self, image: Path | None = None, *, answer_timeout: float = 2.0,
                  boot_timeout: float = 20.0, export_observations: int = 4000,
-                 baud: int = 115200, qemu_args: tuple[str, ...] = ICOUNT) -> None:
+                 baud: int = 115200, qemu_args: tuple[str, ...] = ICOUNT,
+                 early_exit: str = "none") -> None:
         if answer_timeout <= 0 or boot_timeout <= 0:
             raise ValueError("answer_timeout and boot_timeout must be positive")
+        if early_exit not in ("none", "exact", "stat"):
+            raise ValueError(f"early_exit must be none, exact or stat, not {early_exit!r}")
+        self.early_exit = early_exit
         self.image = image
         self.answer_timeout = answer_timeout
         self.boot_timeout = boot_timeout
@@ -298,7 +306,8 @@ class FirmwareLoop:
             out = Path(self._workdir.name) / f"v{version}"
             report = export_checkpoint(checkpoint, out, version=version,
                                        frames=simulated_ranges,
-                                       observations=self.export_observations)
+                                       observations=self.export_observations,
+                                       early_exit=self.early_exit)
             self._version = version
             self._exports[ckpt.checksum] = (version, Path(report.blob).read_bytes(), report)
         version, blob, report = self._exports[ckpt.checksum]
@@ -373,15 +382,15 @@ class FirmwareLoop:
         run_s = time.perf_counter() - t0
         fw = np.asarray(fw_actions, dtype=np.int64)
         flt = np.concatenate(float_actions)
+        sent = np.concatenate(frames)
         p50, p99, worst = _percentiles_ms(latencies)
         return HilResult(
             checkpoint=str(checkpoint), profile=profile, seed=seed, model_version=version,
             episodes=stats, frames=int(fw.size), agreement=float(np.mean(fw == flt)),
-            reference_mismatches=int(np.sum(fw != _reference_actions(blob, np.concatenate(
-                frames)))),
+            reference_mismatches=int(np.sum(fw != _reference_actions(blob, sent))),
             failsafe_stops=stops, latency_p50_ms=p50, latency_p99_ms=p99, latency_max_ms=worst,
             run_s=run_s, upload_s=upload_s, export=report, float_actions=flt,
-            firmware_actions=fw, frame_episodes=np.concatenate(frame_envs),
+            firmware_actions=fw, frame_episodes=np.concatenate(frame_envs), ranges=sent,
         )
 
     # --- one frame --------------------------------------------------------------------------
