@@ -144,19 +144,24 @@ def test_no_checkpoint_costs_the_full_path():
     assert _infer(runner, inputs[0])[2] == seen[0]
 
 
-def test_qemu_answers_with_an_early_exit_model(qemu_link):
+def answer_with(link, model: fp.FixedPointNavHD, seed: int) -> np.ndarray:
+    """Send `model` (as the version after the shipped one) to the booted image, check its
+    answers to 40 seeded RangeArrays against the reference; the dimensions the reference summed
+    on those it infers (not a fail-safe STOP)."""
     from navhd.wire import Hello
 
-    link = qemu_link
     old = fp.from_blob(shipped_blob())
     link.expect(Hello.TYPE_ID, timeout=5.0)
-    _, model, _ = early_models()[0]
     model = replace(model, version=old.version + 1)
     assert _send_model(link, fp.to_blob(model), model.version) == model.version
-    frames = _frames(np.random.default_rng(5), 40)
+    frames = _frames(np.random.default_rng(seed), 40)
     _check_answers(link, model, frames)
-    # the frames cover early stops and full sums
     plain = [r for r in frames if len(r) == 8 and np.isnan(r).sum() <= 2]
-    _, _, dims = fp.infer_early(model, np.vstack([fp.observe_q15(np.array(r, np.float32),
-                                                                 model) for r in plain]))
-    assert len(set(dims.tolist())) >= 2
+    return fp.infer_early(model, np.vstack([fp.observe_q15(np.array(r, np.float32), model)
+                                            for r in plain]))[2]
+
+
+def test_qemu_answers_with_an_early_exit_model(qemu_link):
+    _, model, _ = early_models()[0]
+    dims = answer_with(qemu_link, model, seed=5)
+    assert len(set(dims.tolist())) >= 2  # the frames cover early stops and full sums

@@ -7,13 +7,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pytest
-from qemu_board import build_image, shipped_blob
-from test_qemu_firmware import _check_answers, _frames, _send_model
+from qemu_board import build_image
+from test_early_exit_firmware import answer_with
 
 from navhd.export import fixed_point as fp
 
@@ -47,16 +45,6 @@ def test_the_early_exit_image_fits_the_flash_target():
 
 
 def test_qemu_answers_with_the_shipped_early_exit_model(qemu_link):
-    from navhd.wire import Hello
-
-    link = qemu_link
-    old = fp.from_blob(shipped_blob())
-    link.expect(Hello.TYPE_ID, timeout=5.0)
-    model = replace(fp.from_blob(_blob()), version=old.version + 1)
-    assert _send_model(link, fp.to_blob(model), model.version) == model.version
-    frames = _frames(np.random.default_rng(11), 40)
-    _check_answers(link, model, frames)
-    plain = [r for r in frames if len(r) == 8 and np.isnan(r).sum() <= 2]
-    _, _, dims = fp.infer_early(model, np.vstack([fp.observe_q15(np.array(r, np.float32),
-                                                                 model) for r in plain]))
+    model = fp.from_blob(_blob())
+    dims = answer_with(qemu_link, model, seed=11)
     assert (dims < model.n).mean() > 0.5, dims  # most decisions stop at the checkpoint
