@@ -28,6 +28,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "build" / "firmware-nrf52833"
 RESULTS = REPO / "bench" / "results" / "firmware.json"
+SHIPPED_EARLY_EXIT = REPO / "models" / "navhd_early_exit" / "model.pt"
 CPU_HZ = 64e6
 BOARD_POWER_W = 0.039
 PAPER_TABLE_IV = {  # memory kB, clock cycles k, energy mJ (section V-B)
@@ -295,11 +296,14 @@ def main() -> int:
     import argparse
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    # no default models: the shaped checkpoints are not committed (docs/EARLY_TERMINATION.md
-    # has the commands that train them), and a default read from /tmp would make the bench's
-    # (and the table4 smoke test's) work depend on what a machine happens to hold
-    parser.add_argument("--early-exit", nargs="*", default=[], metavar="MODEL",
-                        help="checkpoints to measure early exit on (default: none, skipped)")
+    # the default is the one committed early-exit model (models/README.md); the other shaped
+    # checkpoints are not committed (docs/EARLY_TERMINATION.md has the commands that train
+    # them), and a default read from /tmp would make the bench's work depend on what a machine
+    # happens to hold
+    parser.add_argument("--early-exit", nargs="*", default=None, metavar="MODEL",
+                        help="checkpoints to measure early exit on (default: the shipped "
+                             f"early-exit model, {SHIPPED_EARLY_EXIT.relative_to(REPO)}; "
+                             "--early-exit alone: none)")
     parser.add_argument("--checkpoints", default=None, metavar="M,M",
                         help="early exit at these checkpoints instead of the exporter's choice")
     args = parser.parse_args()
@@ -374,6 +378,8 @@ def main() -> int:
     # measured again
     early = json.loads(RESULTS.read_text()).get("early_exit", {}) if RESULTS.exists() else {}
     paths = args.early_exit
+    if paths is None:
+        paths = [SHIPPED_EARLY_EXIT.relative_to(REPO)] if SHIPPED_EARLY_EXIT.is_file() else []
     if paths:
         from multiprocessing import Pool
 
@@ -385,6 +391,15 @@ def main() -> int:
             for path, result in zip(paths, runs, strict=True):
                 result["date"] = time.strftime("%Y-%m-%d %H:%M")
                 early[str(path) + (f"@{args.checkpoints}" if forced else "")] = result
+                for rule in ("stat", "exact"):
+                    r = result[rule]
+                    print(f"  {path} {rule}: {r['instructions_mean']:.0f} instructions, "
+                          f"{r['cycles_estimate']:.0f} cycles, {r['energy_uj']:.3f} uJ = "
+                          f"{r['instructions_mean'] / nav['instructions_mean']:.0%} / "
+                          f"{r['cycles_estimate'] / nav['cycles_estimate']:.0%} / "
+                          f"{r['energy_uj'] / nav['energy_uj']:.0%} of the full path's "
+                          f"{nav['instructions_mean']:.0f} / {nav['cycles_estimate']:.0f} / "
+                          f"{nav['energy_uj']:.3f} uJ", flush=True)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         "models": models, "ratios_to_navhd": ratios, "image_nrf52833": image,
