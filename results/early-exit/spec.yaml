@@ -12,7 +12,8 @@
 # seeds (field 0.93x); tau 44 and the control then went to 30 seeds for one final look, declared
 # before seeds 10-29 trained ("Round 5" there), where it failed too (0.90x nominal, 0.95x field).
 # Round 6 (declared there before it ran): tau 44 under recipe robust-rv, the same training with
-# best.pt re-validated on 100 fresh worlds, against the same control.
+# best.pt re-validated on 100 fresh worlds, against the same control; and, not gated, the control
+# under robust-rv too (stage robust-rv): what re-validation alone does to the shipped recipe.
 name: early-exit
 title: "Prefix-trained NavHD for early exit, under the shipped recipe"
 figure: "Issue 16"
@@ -55,6 +56,14 @@ stages:
     eval_every: 100
     eval_episodes: 20
     set: {fast_navhd: false, advantage_tau: 48}
+  - kind: dqn
+    name: robust-rv
+    recipe: robust-rv
+    models: [navhd]
+    seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29]
+    episodes: 3000
+    eval_every: 100
+    eval_episodes: 20
   - kind: dqn
     name: robust-rv-adv44
     recipe: robust-rv
