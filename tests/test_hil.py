@@ -197,10 +197,10 @@ def test_the_early_exit_model_drives_with_the_firmware_stopping_early(image, cap
     import json
 
     import numpy as np
-
-    from navhd.export.fixed_point import from_blob, infer_early, observe_q15
     from navhd_bringup.cli import main
     from navhd_bringup.experiments.hil import FirmwareLoop
+
+    from navhd.export.fixed_point import from_blob, infer_early, observe_q15
 
     with FirmwareLoop(image, early_exit="stat") as loop:
         result = loop.run(EARLY_EXIT, "field", EPISODES, SEED)
