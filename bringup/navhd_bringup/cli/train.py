@@ -244,6 +244,8 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
     metrics = MetricsCSV(out / "metrics.csv", DQN_COLUMNS,
                          keep_until_episode=trainer.episodes if ckpt is not None else None)
     if candidates is not None and ckpt is not None:
+        # (a kill between an evaluation's model.pt and its snapshot leaves that one evaluation
+        # out of the candidates: the re-validation then chooses among the others)
         candidates.drop_after(trainer.episodes)
     tb = _tb_writer(out, purge_step=trainer.episodes if ckpt is not None else None)
     t0 = time.perf_counter()
