@@ -102,18 +102,24 @@ class Candidates:
             played.append({**e, "revalidation_distance_mean": stats["distance_mean"],
                            "revalidation_reward_mean": stats["reward_mean"]})
         winner = min(played, key=lambda p: (-p["revalidation_distance_mean"], p["episode"]))
-        tmp = out / ".best.pt.tmp"
-        shutil.copyfile(self.folder / winner["file"], tmp)
-        os.replace(tmp, out / "best.pt")
         best = {"episode": winner["episode"],
                 "eval_distance_mean": winner["eval_distance_mean"],
                 "revalidation_distance_mean": winner["revalidation_distance_mean"],
                 "revalidation_reward_mean": winner["revalidation_reward_mean"],
                 "rule": rule, "candidates": played}
-        tmp_json = out / ".best.json.tmp"
-        tmp_json.write_text(json.dumps(best, indent=2))
-        os.replace(tmp_json, out / "best.json")
+        write_best(out, self.folder / winner["file"], best)
         return best
+
+
+def write_best(out: Path, source: Path, best: dict[str, Any]) -> None:
+    """best.pt := a copy of `source` and best.json := `best` (why), each replaced whole, so a
+    kill leaves the old pair's files or the new ones, never half a file."""
+    tmp = out / ".best.pt.tmp"
+    shutil.copyfile(source, tmp)
+    os.replace(tmp, out / "best.pt")
+    tmp_json = out / ".best.json.tmp"
+    tmp_json.write_text(json.dumps(best, indent=2))
+    os.replace(tmp_json, out / "best.json")
 
 
 def play(checkpoint: Path, episodes: int, seed: int, env_name: str, profile: str,

@@ -330,17 +330,12 @@ def _read_best(out: Path) -> dict[str, Any] | None:
 
 
 def _keep_best(out: Path, row: dict[str, Any]) -> dict[str, Any]:
-    """best.pt := the model.pt just written (whole, atomically), and best.json says why."""
-    import shutil
+    """best.pt := the model.pt just written, and best.json says why."""
+    from navhd_bringup.revalidate import write_best
 
-    tmp = out / ".best.pt.tmp"
-    shutil.copyfile(out / "model.pt", tmp)
-    tmp.replace(out / "best.pt")
     best = {"episode": row["episode"], "eval_distance_mean": row["eval_distance_mean"],
             "eval_reward_mean": row["eval_reward_mean"], "rule": SELECTION_RULE}
-    tmp_json = out / ".best.json.tmp"
-    tmp_json.write_text(json.dumps(best, indent=2))
-    tmp_json.replace(out / "best.json")
+    write_best(out, out / "model.pt", best)
     return best
 
 

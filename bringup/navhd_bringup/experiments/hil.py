@@ -84,7 +84,7 @@ class HilResult:
     firmware_actions: np.ndarray = field(repr=False)
     frame_episodes: np.ndarray = field(repr=False)
     """[frames]: the episode (index into `episodes`) each frame belongs to."""
-    ranges: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0)))
+    ranges: np.ndarray = field(repr=False)
     """[frames, d]: the ranges (m) of each frame sent, as the firmware read them."""
 
     @property
