@@ -1,5 +1,6 @@
 """learner_node learns off its executor: while it replays a bag or fits imitation it is already in
-the ROS graph and answers (a parameter service, a subscription), and its ModelUpdate comes after.
+the ROS graph and answers (a parameter service, a subscription); the DQN learner's ModelUpdate
+comes after.
 
 The learner runs in its own process over DDS (tests/helpers/rosgraph.py); every wait ends on a
 condition: a log line, a node in the graph, a service answer, a message.
@@ -38,17 +39,20 @@ def ask_parameter(lst, name: str, timeout: float = 30.0):
     return time.monotonic(), future.result().values[0]
 
 
-def test_the_learner_answers_while_it_fits_imitation_and_publishes_after(tmp_path):
+def test_the_learner_answers_while_it_fits_imitation(tmp_path):
     from rosgraph import listener, nodes
 
     from navhd.ros import interface as ri
     from navhd_msgs.msg import ModelUpdate
 
-    # 600 pairs, seed 1: the fit runs its full 200 epochs (~15 s here), against a DDS
-    # discovery and one service call that take about a second.
-    layout, rows = drive_demonstrator(600, seed=1)
+    # A fit that cannot end on its own while the test runs (100,000 epochs, no early stop: hours),
+    # so "it answered while fitting" does not hang on how fast this machine fits; the fit going on
+    # after the answer is seen as a progress line printed after it. The publish at the end of a
+    # fit is test_learner_bags' imitation test.
+    layout, rows = drive_demonstrator(200, seed=1)
     bag = demonstration_bag(tmp_path / "demo", "mcap", layout, rows)
-    params = {"algo": "imitation", "bags": [str(bag)], "out": str(tmp_path / "run")}
+    params = {"algo": "imitation", "bags": [str(bag)], "out": str(tmp_path / "run"),
+              "max_epochs": 100_000, "patience": 100_000}
     with listener() as lst:
         lst.subscribe(ModelUpdate, ri.MODEL_UPDATE, ri.LATCHED_QOS)
         with nodes(("navhd", "learner_node", params)) as procs:
@@ -56,14 +60,16 @@ def test_the_learner_answers_while_it_fits_imitation_and_publishes_after(tmp_pat
                          procs)
             lst.wait_for(lambda: in_graph(lst, "learner_node"), 30, "learner_node in the graph",
                          procs)
-            answered_at, algo = ask_parameter(lst, "algo")
+            _answered_at, algo = ask_parameter(lst, "algo")
+            lines_at_answer = procs[0].output.count("fit epoch ")
             assert algo.string_value == "imitation"
-            assert not lst.messages(ri.MODEL_UPDATE), "the fit ended before the node answered"
-            lst.wait_for(lambda: lst.messages(ri.MODEL_UPDATE), 240, "the ModelUpdate", procs)
-            ((received_at, update),) = lst.timed(ri.MODEL_UPDATE)
-            assert answered_at < received_at and update.model_version == 1
-            # logged before the publish, yet its line can reach our pipe after the message
-            lst.wait_for(lambda: "fitted in" in procs[0].output, 10, "the fit's log line", procs)
+            lst.wait_for(lambda: procs[0].output.count("fit epoch ") > lines_at_answer, 60,
+                         "a progress line after the answer", procs)
+            assert "fit epoch" in procs[0].output and "/100000: validation accuracy" in \
+                procs[0].output
+            assert not lst.messages(ri.MODEL_UPDATE) and "fitted in" not in procs[0].output
+        # stopped mid-fit: it ends between epochs and writes no half-fitted model
+        assert not (tmp_path / "run" / "model.pt").exists()
 
 
 def test_the_learner_takes_live_transitions_while_it_learns_a_bag_and_publishes_after(tmp_path):

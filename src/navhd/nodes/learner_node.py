@@ -8,7 +8,8 @@ Publishes:
 The learning runs in a worker thread, so the node is in the graph and answers (subscriptions,
 parameter services) from the start. The worker first replays the Transitions of the rosbag2
 files in `bags` (MCAP or SQLite3), then learns from the live ones; with `algo: imitation` it
-instead fits the (range, action) pairs of those bags (`navhd.learn.offline.fit_imitation`),
+instead fits the (range, action) pairs of those bags (`navhd.learn.offline.fit_imitation`, at
+most `max_epochs` with early stopping after `patience`, a progress line every 10 epochs),
 publishes the one model and keeps it latched. Checkpoints go to `out/model.pt` atomically; a
 restarted DQN learner resumes from there (same weights, replay, optimizer and version counter).
 """
@@ -19,6 +20,7 @@ import threading
 import zlib
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rclpy.node import Node
 
@@ -29,6 +31,9 @@ from navhd.ros import interface as ri
 from navhd.ros.params import Param, ParameterError, declare
 from navhd.security.signing import Signer
 from navhd_msgs.msg import ModelUpdate, Transition
+
+if TYPE_CHECKING:
+    from navhd.learn.imitation import ImitationConfig
 
 PARAMS = (
     Param("algo", "dqn", "'dqn' (live topic and/or bags) or 'imitation' (bags of range+action)",
@@ -44,11 +49,15 @@ PARAMS = (
     Param("max_updates_per_tick", 50, "gradient updates per learning step, at most", low=1),
     Param("tick", 0.05, "s between learning steps", low=0.0, low_exclusive=True),
     Param("bags", (), "rosbag2 files to learn from first"),
+    Param("max_epochs", 200, "imitation: epochs at most (Table III's fit: 200)", low=1),
+    Param("patience", 10, "imitation: epochs without a lower validation loss before it stops",
+          low=1),
     Param("seed", 0, "seeds replay sampling and a fresh model", low=0),
     Param("signing_key", "", "Ed25519 private key (navhd keys generate) that signs every "
           "ModelUpdate; '' = unsigned (policy nodes with trusted_keys refuse them)"),
 )
 JOIN_TIMEOUT = 10.0  # s to let the worker finish its step (a checkpoint write) at shutdown
+PROGRESS_EVERY = 10  # imitation epochs between progress lines
 
 
 class _Stopped(Exception):
@@ -116,8 +125,11 @@ class LearnerNode(Node):
             raise FileExistsError(
                 f"{p['out']} already holds a run (model.pt): give another out folder"
             )
+        from navhd.learn.imitation import ImitationConfig
+
         torch.set_num_threads(1)  # small models: threads cost more than they give
-        return lambda: self._imitate(p["model_name"], p["out"], p["seed"])
+        config = ImitationConfig(max_epochs=p["max_epochs"], patience=p["patience"])
+        return lambda: self._imitate(p["model_name"], p["out"], p["seed"], config)
 
     # --- the worker thread ------------------------------------------------------------------
     def _work(self, job: Callable[[], None]) -> None:
@@ -156,7 +168,7 @@ class LearnerNode(Node):
             version, data = self.learner.new_version()
             self.publish_model(version, data)
 
-    def _imitate(self, model_name: str, out: str, seed: int) -> None:
+    def _imitate(self, model_name: str, out: str, seed: int, config: ImitationConfig) -> None:
         """Fit the bags' (range, action) pairs as `navhd train --algo imitation --data` does."""
         from navhd.learn.offline import fit_imitation
 
@@ -167,8 +179,13 @@ class LearnerNode(Node):
             if self._stop.is_set():
                 raise _Stopped
             last.update(row)
+            if int(row["epoch"]) % PROGRESS_EVERY == 0:
+                self.get_logger().info(
+                    f"fit epoch {int(row['epoch'])}/{config.max_epochs}: validation accuracy "
+                    f"{row['val_acc']:.3f}"
+                )
 
-        path = fit_imitation(self.bags, model_name, out, seed, on_epoch=on_epoch)
+        path = fit_imitation(self.bags, model_name, out, seed, config=config, on_epoch=on_epoch)
         self.get_logger().info(
             f"fitted in {int(last['epoch'])} epochs (last validation accuracy "
             f"{last['val_acc']:.3f}): {path}"
