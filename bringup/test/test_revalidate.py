@@ -132,3 +132,37 @@ def test_an_extended_run_revalidates_over_all_its_evaluations(
         sorted(int(r["episode"]) for r in top)
     kept = sorted(p.name for p in (run / CANDIDATES).glob("*.pt"))
     assert kept == sorted(f"ep{int(r['episode']):06d}.pt" for r in top)
+
+
+def test_a_kill_after_model_pt_is_caught_up_on_resume(tmp_path: Path, navhd_cli: Navhd) -> None:
+    """An evaluation writes model.pt, then best.pt and its candidate snapshot. A kill between
+    them, recreated here by taking episode 20's best.pt and candidate back out, is caught up by
+    the resume from model.pt's own weights (the run is not extended: nothing else trains)."""
+    common = ["--seed", "2", "--episodes", "20", "--eval-every", "10", "--eval-episodes", "2",
+              "--no-progress", "--set", "learning_starts=100"]
+    plain, rv = tmp_path / "plain", tmp_path / "rv"
+    navhd_cli("train", "--recipe", "robust", "--out", str(plain), *common)
+    navhd_cli("train", "--recipe", "robust-rv", "--out", str(rv), *common)
+    last = _evaluations(plain)[-1]
+    assert int(last["episode"]) == 20
+    # robust: best.json and best.pt as they were when episode 20's evaluation was the best yet
+    (plain / "best.json").write_text(json.dumps(
+        {"episode": 10, "eval_distance_mean": float(last["eval_distance_mean"]) - 1.0,
+         "eval_reward_mean": 0.0, "rule": "the rule"}))
+    (plain / "best.pt").write_bytes((rv / CANDIDATES / "ep000000.pt").read_bytes())
+    # robust-rv: episode 20 not yet in the candidates (its file then is a stray, and goes)
+    index = rv / CANDIDATES / INDEX
+    kept = json.loads(index.read_text())
+    kept["candidates"] = [e for e in kept["candidates"] if e["episode"] != 20]
+    index.write_text(json.dumps(kept))
+
+    navhd_cli("train", "--resume", str(plain), "--no-progress")
+    navhd_cli("train", "--resume", str(rv), "--no-progress")
+    best = json.loads((plain / "best.json").read_text())
+    assert best["episode"] == 20
+    assert best["eval_distance_mean"] == float(last["eval_distance_mean"])
+    assert (plain / "best.pt").read_bytes() == (plain / "model.pt").read_bytes()
+    revalidated = json.loads((rv / "best.json").read_text())
+    assert sorted(c["episode"] for c in revalidated["candidates"]) == [0, 10, 20]
+    assert (rv / CANDIDATES / "ep000020.pt").exists()
+    assert [int(r["episode"]) for r in _evaluations(plain)] == [0, 10, 20]

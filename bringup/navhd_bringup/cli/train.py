@@ -121,6 +121,16 @@ class MetricsCSV:
             writer.writerows(rows)
         tmp.replace(self.path)
 
+    def evaluation_at(self, episode: int) -> dict[str, Any] | None:
+        """The evaluation row written at `episode` (episode, distance and reward as numbers)."""
+        with self.path.open(newline="") as f:
+            for r in csv.DictReader(f):
+                if r.get("episode") not in (None, "") and int(r["episode"]) == episode:
+                    return {"episode": episode,
+                            "eval_distance_mean": float(r["eval_distance_mean"]),
+                            "eval_reward_mean": float(r["eval_reward_mean"])}
+        return None
+
     def append(self, row: dict[str, Any]) -> None:
         import os  # here, not at the top: this method is the file's only user
 
@@ -244,8 +254,6 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
     metrics = MetricsCSV(out / "metrics.csv", DQN_COLUMNS,
                          keep_until_episode=trainer.episodes if ckpt is not None else None)
     if candidates is not None and ckpt is not None:
-        # (a kill between an evaluation's model.pt and its snapshot leaves that one evaluation
-        # out of the candidates: the re-validation then chooses among the others)
         candidates.drop_after(trainer.episodes)
     tb = _tb_writer(out, purge_step=trainer.episodes if ckpt is not None else None)
     t0 = time.perf_counter()
@@ -260,8 +268,26 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
                         layout=layout, model=model, optimizer=trainer.optimizer,
                         trainer_state=state, extra={"config": cfg})
 
-    def on_eval() -> None:
+    def snapshot(path: Path, episode: int) -> None:
+        save_checkpoint(path, model_name=cfg["model"], hyper=model.hyper, layout=layout,
+                        model=model, extra={"config": cfg, "episode": episode})
+
+    def select_from(row: dict[str, Any]) -> None:
+        """The evaluation `row` of the weights in `model` is a candidate for best.pt."""
         nonlocal best
+        if select and (best is None or row["eval_distance_mean"] > best["eval_distance_mean"]):
+            best = _keep_best(out, row)
+        if candidates is not None:
+            candidates.offer(row, lambda path: snapshot(path, row["episode"]))
+
+    if ckpt is not None:
+        # model.pt is written at an evaluation, before best.pt and the candidate snapshot: a kill
+        # between them is caught up here, from model.pt's own weights (a no-op otherwise)
+        row = metrics.evaluation_at(trainer.episodes)
+        if row is not None:
+            select_from(row)
+
+    def on_eval() -> None:
         stats = evaluate(lambda o: trainer.act(o, 0.0), eval_env, cfg["eval_episodes"],
                          seed=seed + 10_000, history=history)
         row = {
@@ -277,12 +303,7 @@ def _train_dqn(cfg: dict[str, Any], out: Path, progress: bool, ckpt=None) -> int
         for key in ("eval_reward_mean", "eval_distance_mean", "epsilon"):
             tb.add_scalar(key, row[key], trainer.episodes)
         save()
-        if select and (best is None or row["eval_distance_mean"] > best["eval_distance_mean"]):
-            best = _keep_best(out, row)
-        if candidates is not None:
-            candidates.offer(row, lambda path: save_checkpoint(
-                path, model_name=cfg["model"], hyper=model.hyper, layout=layout, model=model,
-                extra={"config": cfg, "episode": row["episode"]}))
+        select_from(row)
         bar.set_postfix(eval_reward=f"{stats['reward_mean']:.1f}")
 
     def on_episode(stats) -> None:
