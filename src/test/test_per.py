@@ -160,7 +160,10 @@ def test_the_weighted_loss_and_priorities_agree_on_both_paths() -> None:
     fast.replay.rng.bit_generator.state = slow.replay.rng.bit_generator.state
     for _ in range(5):
         assert fast.update()["loss"] == pytest.approx(slow.update()["loss"], rel=1e-4)
-    np.testing.assert_allclose(fast.replay.tree.leaves(), slow.replay.tree.leaves(), rtol=1e-4)
+    # compared as the |td| + eps they store (leaf = (|td| + eps)^alpha), to the td check's
+    # tolerance: near td = 0 the power turns a 1e-6 difference in |td| into 1e-4 relative
+    tds = [r.replay.tree.leaves() ** (1 / r.replay.alpha) for r in (fast, slow)]
+    np.testing.assert_allclose(*tds, rtol=1e-5, atol=1e-4)
     for name in ("B", "b", "C"):
         assert torch.allclose(getattr(fast.model, name), getattr(slow.model, name), atol=1e-5)
 
