@@ -116,7 +116,7 @@ class Loop:
         def answered() -> list:
             return [a for a in self.fw_actions() if a.header.stamp.sec == sec]
 
-        return resend_until(send, answered, 10, f"the answer to {ranges}", self.procs,
+        return resend_until(send, answered, 30, f"the answer to {ranges}", self.procs,
                             period=0.2)[0]
 
     def update_over_ros(self, version: int, blob: bytes) -> None:
@@ -159,7 +159,7 @@ def loop(firmware_image) -> Iterator[Loop]:
                 running.wait_for(
                     lambda: (len(running.with_frames(running.fw_actions())) >= 20
                              and tap.samples),  # the zenoh session is up both ways
-                    40,
+                    120,  # ~3 s idle; over 40 s once, on 2 cores beside a training grid
                     "20 firmware actions answering the sim's frames, zenoh samples",
                 )
                 yield running

@@ -22,17 +22,20 @@ torch.set_num_threads(1)
 
 
 SMOKE_SPECS = ["fig4a", "fig4b", "fig5a", "fig4c", "fig4d", "fig5b", "table4"]
-"""Every paper spec: test_experiment_smoke.py checks the first three, _rest.py the others."""
+"""Every paper spec, checked by test_experiment_smoke.py."""
 
 
 @pytest.fixture(scope="session")
 def smoke_results(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One `navhd experiment --smoke` of every paper spec, two units at a time, shared by the
-    smoke tests (a unit's cost is its process's start, so one grid beats two)."""
+    smoke tests (a unit's cost is its process's start, so one grid beats two). At nice 10: its
+    two CPU-bound units would otherwise take the CPU from the other pytest worker's real-time
+    loops (QEMU and nodes at 10 Hz): a 2026-12-17 fresh-clone run's QEMU bridge tests, in its
+    first minutes, timed out beside it (3 s idle, over 40 s there)."""
     results = tmp_path_factory.mktemp("smoke") / "results-smoke"
     proc = subprocess.run(
-        [sys.executable, "-m", "navhd_bringup", "experiment", *SMOKE_SPECS, "--smoke",
-         "--results-dir", str(results), "--jobs", "2"],
+        ["nice", "-n", "10", sys.executable, "-m", "navhd_bringup", "experiment", *SMOKE_SPECS,
+         "--smoke", "--results-dir", str(results), "--jobs", "2"],
         capture_output=True, text=True, timeout=1500,
         env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert proc.returncode == 0, proc.stderr[-4000:]

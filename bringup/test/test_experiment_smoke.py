@@ -1,13 +1,17 @@
-"""The smoke of fig4a, fig4b and fig5a end to end through `navhd experiment --smoke`: real
-simulator, real training, the firmware in the loop and the user-play dataset when their modules
-are there. Checks every CSV's header and row count against the spec's expansion. The grid is
-conftest.py's `smoke_results`, run once with the other specs'."""
+"""Every paper spec end to end through `navhd experiment --smoke`, so that `make test` runs each
+experiment at a tiny size: real simulator, real training, the firmware in the loop and the
+user-play dataset when their modules are there, the real firmware bench, then `navhd report` over
+all of it. Checks fig4a, fig4b and fig5a's CSV headers and row counts against the spec's
+expansion, and the others' runs and tables. The grid is conftest.py's `smoke_results`; its tests
+stay in this one file, so that pytest-xdist (`--dist loadfile`) runs them on one worker and the
+grid is built once (in two files it was built by both workers at once, 2026-12-17)."""
 from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
 
 import pytest
+from navhd_bringup.cli import main
 from navhd_bringup.experiments import schema
 from navhd_bringup.experiments.runs import last_episode, read_rows
 from navhd_bringup.experiments.spec import SMOKE_EPISODES, SMOKE_TEST_EPISODES
@@ -25,7 +29,7 @@ def header(path: Path) -> list[str]:
 
 @pytest.fixture
 def smoke(smoke_results: Path) -> Path:
-    return smoke_results  # conftest.py: one grid of every spec, shared with _rest.py
+    return smoke_results  # conftest.py: one grid of every spec
 
 
 def test_fig4a_curves(smoke: Path) -> None:
@@ -83,3 +87,26 @@ def test_fig5a_imitation(smoke: Path) -> None:
         assert 0.0 <= float(r["test_acc"]) <= 1.0 and int(r["pairs"]) > 0
     runs = read_rows(exp / schema.RUNS, schema.RUNS_COLUMNS)
     assert len(runs) == 7 and {r["status"] for r in runs} == {"done"}
+
+
+def test_the_other_specs_run_at_smoke_size_and_report(smoke_results: Path,
+                                                      tmp_path: Path) -> None:
+    results = smoke_results  # conftest.py: one grid of every spec
+    for name in ("fig4c", "fig4d", "fig5b"):
+        runs = read_rows(results / name / schema.RUNS, schema.RUNS_COLUMNS)
+        assert runs and {r["status"] for r in runs} == {"done"}, (name, runs)
+        curves = read_rows(results / name / schema.CURVES)
+        assert {r["run"] for r in curves} == {r["run"] for r in runs}
+    assert {r["model"] for r in read_rows(results / "fig4c" / schema.CURVES)} == {
+        "dnn-qual", "reacthd-qual", "ldc", "ldc-bin"}
+    assert {r["sensors"] for r in read_rows(results / "fig5b" / schema.CURVES)} == {"8", "108"}
+    table = read_rows(results / "table4" / schema.FIRMWARE, schema.FIRMWARE_COLUMNS)
+    assert sorted(r["model"] for r in table) == ["dnn", "navhd", "reacthd"]
+    # instructions: the mean over seeded inputs (the DNN's depend on them)
+    assert all(float(r["instructions"]) > 0 and int(r["flash_bytes"]) > 0 for r in table)
+
+    out = tmp_path / "RESULTS.md"
+    assert main(["report", "--results", str(results), "--out", str(out)]) == 0
+    text = out.read_text()
+    for figure in ("Fig. 4c", "Fig. 4d", "Fig. 5b", "Table IV"):
+        assert figure in text
