@@ -16,6 +16,21 @@ from ament_index_python.packages import get_package_prefix
 from waiting import wait_for
 
 NAMESPACE = "/navhd_test"
+KILL_WAIT_S = 30.0
+
+
+def _thread_states(pid: int) -> str:
+    """Each thread's name, state and kernel wait channel, from /proc (why a process lingers)."""
+    states = []
+    for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+        try:
+            stat = (task / "stat").read_text()
+            wchan = (task / "wchan").read_text()
+        except OSError:
+            continue
+        name, rest = stat[stat.index("(") + 1:stat.rindex(")")], stat[stat.rindex(")") + 2:]
+        states.append(f"{task.name} {name} {rest.split()[0]} {wchan}")
+    return "; ".join(states) or "no /proc entry"
 
 
 def node_command(
@@ -75,7 +90,13 @@ class Process:
                 self.proc.wait(timeout)
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(5)
+                try:
+                    # A killed process is gone in milliseconds; in a 2026-12-17 fresh-clone run
+                    # a bridge_node was not within 5 s (cause unknown): wait longer, say why.
+                    self.proc.wait(KILL_WAIT_S)
+                except subprocess.TimeoutExpired:
+                    raise AssertionError(f"{self.name} outlived SIGKILL by {KILL_WAIT_S} s: "
+                                         f"{_thread_states(self.proc.pid)}") from None
         self._pump.join(2)
         return self.proc.returncode
 
