@@ -169,7 +169,9 @@ def run_scenario(
 
     namespace = f"/navhd_shipped_{name}"
     log = Log()
-    runner = Runner(name, namespace=namespace, overrides=overrides or {}, out=log)
+    # A clean exit on SIGINT is what is checked, not its speed: on this 2-core machine, beside
+    # the other pytest worker, a bridge_node once took over 5 s to stop (idle: 0.4 s).
+    runner = Runner(name, namespace=namespace, overrides=overrides or {}, out=log, grace=20.0)
     with listener(name="navhd_shipped_listener", namespace=namespace) as lst:
         for sub in subscriptions:
             lst.subscribe(*sub)

@@ -26,11 +26,11 @@ from navhd_bringup.scenarios import SCENARIOS, NodeSpec
 from navhd_bringup.security import secure_overrides
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
-GRACE_S = 5.0
-# SIGINT, then SIGTERM, then SIGKILL. SIGKILL cannot be caught, so its wait is long on purpose:
-# the kernel still has to tear a torch process's threads and memory down, and on a starved
-# 2-core machine that once took over 2 s (a test saw the policy node unreaped).
-STOP_STEPS = ((signal.SIGINT, GRACE_S), (signal.SIGTERM, 3.0), (signal.SIGKILL, 15.0))
+GRACE_S = 5.0  # s after SIGINT, as ros2 launch grants; `Runner.grace` sets another
+# After SIGINT's grace, SIGTERM, then SIGKILL. SIGKILL cannot be caught, so its wait is long on
+# purpose: the kernel still has to tear a torch process's threads and memory down, and on a
+# starved 2-core machine that once took over 2 s (a test saw the policy node unreaped).
+ESCALATION = ((signal.SIGTERM, 3.0), (signal.SIGKILL, 15.0))
 READY_TIMEOUT_S = 60.0  # past this, a missing node is reported and the duration starts anyway
 
 
@@ -41,11 +41,13 @@ def process_state(pid: int) -> str:
         for tid in sorted(os.listdir(f"/proc/{pid}/task")):
             task = Path(f"/proc/{pid}/task/{tid}")
             try:
-                state = task.joinpath("stat").read_text().rsplit(")", 1)[1].split()[0]
+                stat = task.joinpath("stat").read_text()
                 wchan = task.joinpath("wchan").read_text().strip() or "-"
             except OSError:
                 continue
-            threads.append(f"{tid}:{state}:{wchan}")
+            name = stat[stat.index("(") + 1:stat.rindex(")")]  # zenoh's and DDS's name theirs
+            state = stat.rsplit(")", 1)[1].split()[0]
+            threads.append(f"{tid}({name}):{state}:{wchan}")
     except OSError as exc:
         return f"unreadable ({exc.strerror})"
     return f"{len(threads)} threads " + " ".join(threads[:16])
@@ -100,6 +102,7 @@ class Runner:
     out: object = sys.stdout
     nodes: list[Running] = field(default_factory=list)
     insecure: bool = False  # development switch: unsigned model updates (see security.py)
+    grace: float = GRACE_S  # s every node has after SIGINT, before SIGTERM
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS:
@@ -185,7 +188,7 @@ class Runner:
 
     def stop(self) -> None:
         t0 = time.monotonic()
-        for sig, wait in STOP_STEPS:
+        for sig, wait in ((signal.SIGINT, self.grace), *ESCALATION):
             alive = [n for n in self.nodes if n.process.poll() is None]
             if not alive:
                 break

@@ -87,10 +87,9 @@ def test_stop_escalates_to_sigkill_and_says_what_each_survivor_was_doing(monkeyp
 
     from navhd_bringup import runner as runner_mod
 
-    monkeypatch.setattr(runner_mod, "STOP_STEPS", (
-        (signal.SIGINT, 0.5), (signal.SIGTERM, 0.5), (signal.SIGKILL, 15.0)))
+    monkeypatch.setattr(runner_mod, "ESCALATION", ((signal.SIGTERM, 0.5), (signal.SIGKILL, 15.0)))
     out = ReadyLog(want=len(SCENARIOS["sim_policy"]))
-    runner = Runner("sim_policy", out=out, insecure=True)
+    runner = Runner("sim_policy", out=out, insecure=True, grace=0.5)
     monkeypatch.setattr(runner, "command", lambda spec: [sys.executable, "-c", STUBBORN])
     runner.start()
     try:
@@ -102,5 +101,6 @@ def test_stop_escalates_to_sigkill_and_says_what_each_survivor_was_doing(monkeyp
     for n in runner.nodes:
         assert f"{n.spec.name} still running, sending SIGTERM: 1 threads" in log, log
         assert f"{n.spec.name} still running, sending SIGKILL: 1 threads" in log, log
+        assert f"{n.process.pid}(python" in log, log  # each thread named
         assert f"{n.spec.name} exited with -9" in log
     assert "not reaped" not in log and "stopped in " in log

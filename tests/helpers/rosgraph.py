@@ -19,19 +19,6 @@ NAMESPACE = "/navhd_test"
 KILL_WAIT_S = 30.0
 
 
-def _thread_states(pid: int) -> str:
-    """Each thread's name, state and kernel wait channel, from /proc (why a process lingers)."""
-    states = []
-    for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
-        try:
-            stat = (task / "stat").read_text()
-            wchan = (task / "wchan").read_text()
-        except OSError:
-            continue
-        name, rest = stat[stat.index("(") + 1:stat.rindex(")")], stat[stat.rindex(")") + 2:]
-        states.append(f"{task.name} {name} {rest.split()[0]} {wchan}")
-    return "; ".join(states) or "no /proc entry"
-
 
 def node_command(
     package: str, executable: str, params: dict | None = None, namespace: str = NAMESPACE
@@ -95,8 +82,10 @@ class Process:
                     # a bridge_node was not within 5 s (cause unknown): wait longer, say why.
                     self.proc.wait(KILL_WAIT_S)
                 except subprocess.TimeoutExpired:
+                    from navhd_bringup.runner import process_state
+
                     raise AssertionError(f"{self.name} outlived SIGKILL by {KILL_WAIT_S} s: "
-                                         f"{_thread_states(self.proc.pid)}") from None
+                                         f"{process_state(self.proc.pid)}") from None
         self._pump.join(2)
         return self.proc.returncode
 
