@@ -19,7 +19,6 @@ NAMESPACE = "/navhd_test"
 KILL_WAIT_S = 30.0
 
 
-
 def node_command(
     package: str, executable: str, params: dict | None = None, namespace: str = NAMESPACE
 ) -> list[str]:
